@@ -1,0 +1,142 @@
+"""Classical APF: follow the negative gradient of the known potential; stop at an equilibrium."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ebapf_sim.controllers.equilibrium import EquilibriumDetector
+from ebapf_sim.field import FieldParams, FieldSample, PotentialField
+from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, VirtualSource
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ApfParams:
+    """Parameters of classical APF (every one settable with ``--set NAME=VALUE``).
+
+    Attributes:
+        ka: attractive gain (N/m).
+        q: cap on the attractive force beyond ``d_max`` (N).
+        d_max: distance to the goal beyond which the pull is ``q`` (m).
+        kr: Khatib repulsive gain (N·m).
+        rho0: obstacle influence range, as clearance (m).
+        rho_min: clearance below which the repulsive potential continues linearly (m).
+        v: cruise speed the robot tracks along ``-grad U`` (m/s).
+        f_sat: field magnitude at which the tracked speed reaches ``v`` (N); weaker fields move
+            the robot proportionally slower, so it settles smoothly at an equilibrium.
+        kv: velocity-tracking gain (1/s): force = mass * kv * (v_desired - v).
+        eq_window_s: progress window of the equilibrium detector (s).
+        eq_progress_m: net displacement over the window below which the robot is stuck (m).
+        max_equilibria: give up after this many detected equilibria (0: never).
+    """
+
+    ka: float = 1.0
+    q: float = 2.0
+    d_max: float = 2.0
+    kr: float = 0.5
+    rho0: float = 1.0
+    rho_min: float = 0.02
+    v: float = 0.8
+    f_sat: float = 1.0
+    kv: float = 8.0
+    eq_window_s: float = 2.0
+    eq_progress_m: float = 0.15
+    max_equilibria: int = 1
+
+    def __post_init__(self) -> None:
+        self.field_params()  # validates the field part
+        for name in ("v", "f_sat", "kv", "eq_window_s", "eq_progress_m"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
+        if self.max_equilibria < 0:
+            raise ValueError("max_equilibria: must be >= 0")
+
+    def field_params(self) -> FieldParams:
+        return FieldParams(ka=self.ka, q=self.q, d_max=self.d_max, kr=self.kr, rho0=self.rho0, rho_min=self.rho_min)
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class ApfController:
+    """Classical APF on the robot's own map, with motion-based equilibrium detection."""
+
+    name = "apf"
+    Params = ApfParams
+
+    def __init__(self, params: ApfParams | None = None):
+        self.params = params or self.Params()
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def reset(self, *, rng: np.random.Generator, task: TaskInfo) -> None:
+        self.rng = rng
+        self.task = task
+        self.field = self._make_field(task)
+        self.detector = EquilibriumDetector(window_steps=max(1, round(self.params.eq_window_s / task.dt_s)),
+                                            progress_m=self.params.eq_progress_m)
+        self.equilibria = 0
+        self.sources_injected = 0
+
+    def _make_field(self, task: TaskInfo) -> PotentialField:
+        return PotentialField(self.params.field_params(), robot_radius_m=task.robot_radius_m)
+
+    # -- hooks for subclasses -------------------------------------------------------------------
+    def active_sources(self) -> tuple[VirtualSource, ...]:
+        return ()
+
+    def before_sample(self, obs: Observation, events: list[Event]) -> bool:
+        """Update internal state before the field is read; return whether the sources changed."""
+        return False
+
+    def on_equilibrium(self, obs: Observation, sample: FieldSample, events: list[Event]) -> bool:
+        """React to a detected equilibrium; return whether the sources changed."""
+        return False
+
+    # -- the step -------------------------------------------------------------------------------
+    def act(self, obs: Observation) -> tuple[Command, ControlTrace]:
+        events: list[Event] = []
+        changed = self.before_sample(obs, events)
+        sample = self.sample(obs)
+        task = self.task
+        at_goal = math.hypot(obs.position[0] - task.goal[0], obs.position[1] - task.goal[1]) <= task.goal_tolerance_m
+        eq = self.detector.update(obs.position, at_goal=at_goal)
+        give_up = False
+        if eq:
+            self.equilibria += 1
+            events.append(Event("equilibrium", obs.step, _xy(obs.position),
+                                f"no progress over {self.params.eq_window_s:g} s, |F| = "
+                                f"{float(np.hypot(*sample.f_total)):.3f} N"))
+            mx = self.params.max_equilibria
+            if mx and self.equilibria >= mx:
+                give_up = True
+            elif self.on_equilibrium(obs, sample, events):
+                changed = True
+                sample = self.sample(obs)
+        force = self.track(obs, sample.f_total)
+        trace = ControlTrace(f_att=sample.f_att, f_rep=sample.f_rep, f_src=sample.f_src, f_total=sample.f_total,
+                             clearance_m=sample.clearance_m, equilibrium=eq, events=tuple(events),
+                             sources=self.active_sources(), sources_changed=changed)
+        return Command(force=force, give_up=give_up), trace
+
+    def sample(self, obs: Observation) -> FieldSample:
+        return self.field.sample(float(obs.position[0]), float(obs.position[1]), obs.grid, self.task.goal,
+                                 self.active_sources())
+
+    def track(self, obs: Observation, f: np.ndarray) -> np.ndarray:
+        """Force that makes the body track speed ``v * min(1, |F|/f_sat)`` along ``F``."""
+        p = self.params
+        fx, fy = float(f[0]), float(f[1])
+        n = math.hypot(fx, fy)
+        scale = p.v / max(n, p.f_sat)
+        k = self.task.robot_mass_kg * p.kv
+        return np.array([k * (fx * scale - obs.velocity[0]), k * (fy * scale - obs.velocity[1])])
+
+    def field_image(self, obs: Observation) -> FieldImage:
+        return self.field.image(obs.grid, self.task.goal, self.active_sources())
+
+
+def _xy(p: np.ndarray) -> tuple[float, float]:
+    return float(p[0]), float(p[1])

@@ -1,0 +1,226 @@
+"""The artificial potential field: pure numpy/scipy, no physics.
+
+Potentials (``d`` = distance to the goal, ``rho`` = clearance = distance to the nearest known
+obstacle cell centre minus the robot radius):
+
+* attractive: ``U_att = 0.5*ka*d**2`` for ``d <= d_max``, then a cone
+  ``0.5*ka*d_max**2 + q*(d - d_max)`` (the paper's D and Q): the pull is ``ka*d``, capped at ``q``.
+* repulsive (Khatib): ``U_rep = 0.5*kr*(1/rho - 1/rho0)**2`` for ``rho_min <= rho <= rho0``, 0 beyond
+  ``rho0``. Below ``rho_min`` the potential continues along its tangent, so it stays finite at contact
+  (and inside an obstacle) while its gradient keeps its largest value, pointing out of the obstacle.
+* virtual sources: the same Khatib law around a point, with their own gain and range; the tangent
+  continuation starts where the source's force reaches ``source_fmax``, which caps each source's push
+  while keeping it an exact gradient.
+
+The force used by the controller is ``-grad U`` of exactly these functions, evaluated at the robot's
+position (continuous, not floored to a cell); :meth:`PotentialField.image` samples the same functions
+at cell centres for display. Per-step cost: the nearest known obstacle is searched in a window of
+radius ``rho0 + radius`` around the robot, so it does not depend on the grid's size.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy import ndimage
+
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.types import FieldImage, VirtualSource
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FieldParams:
+    """Gains and ranges of the potential field (SI units)."""
+
+    ka: float = 1.0
+    q: float = 2.0
+    d_max: float = 2.0
+    kr: float = 0.5
+    rho0: float = 1.0
+    rho_min: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("ka", "q", "d_max", "kr", "rho0", "rho_min"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be a finite number > 0 (got {v!r})")
+        if self.rho_min >= self.rho0:
+            raise ValueError("rho_min: must be < rho0")
+
+
+def khatib(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, float]:
+    """Khatib potential and its derivative ``dU/drho`` at clearance ``rho``.
+
+    Linear (tangent) continuation below ``rho_c``; zero beyond ``rho0``.
+    """
+    if rho >= rho0:
+        return 0.0, 0.0
+    if rho >= rho_c:
+        a = 1.0 / rho - 1.0 / rho0
+        return 0.5 * k * a * a, -k * a / (rho * rho)
+    a = 1.0 / rho_c - 1.0 / rho0
+    slope = -k * a / (rho_c * rho_c)
+    return 0.5 * k * a * a + slope * (rho - rho_c), slope
+
+
+def khatib_array(rho: np.ndarray, k: float, rho0: float, rho_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised :func:`khatib`."""
+    r = np.maximum(rho, rho_c)
+    a = np.where(rho < rho0, 1.0 / r - 1.0 / rho0, 0.0)
+    u = 0.5 * k * a * a
+    du = -k * a / (r * r)
+    below = rho < rho_c
+    if below.any():
+        u = np.where(below, u + du * (rho - rho_c), u)
+    return u, du
+
+
+@lru_cache(maxsize=64)
+def saturation_clearance(k: float, rho0: float, fmax: float, rho_min: float) -> float:
+    """Clearance at which the Khatib force ``k*(1/rho - 1/rho0)/rho**2`` equals ``fmax``."""
+    def force(r: float) -> float:
+        return k * (1.0 / r - 1.0 / rho0) / (r * r)
+
+    if force(rho_min) <= fmax:
+        return rho_min
+    lo, hi = rho_min, rho0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if force(mid) > fmax:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSample:
+    """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle."""
+
+    u_att: float
+    u_rep: float
+    u_src: float
+    f_att: np.ndarray
+    f_rep: np.ndarray
+    f_src: np.ndarray
+    clearance_m: float
+    nearest: np.ndarray | None
+
+    @property
+    def u(self) -> float:
+        return self.u_att + self.u_rep + self.u_src
+
+    @property
+    def f_total(self) -> np.ndarray:
+        return self.f_att + self.f_rep + self.f_src
+
+
+class PotentialField:
+    """Evaluates the total potential of a known grid, a goal and virtual sources."""
+
+    def __init__(self, params: FieldParams, *, robot_radius_m: float, source_fmax: float = math.inf):
+        self.p = params
+        self.radius = float(robot_radius_m)
+        self.source_fmax = float(source_fmax)
+        self._search_m = params.rho0 + self.radius
+
+    # -- attraction ---------------------------------------------------------------------------
+    def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
+        """``(U_att, Fx, Fy)`` at a point."""
+        p = self.p
+        dx, dy = x - float(goal[0]), y - float(goal[1])
+        d = math.hypot(dx, dy)
+        if d <= p.d_max:
+            return 0.5 * p.ka * d * d, -p.ka * dx, -p.ka * dy
+        return 0.5 * p.ka * p.d_max * p.d_max + p.q * (d - p.d_max), -p.q * dx / d, -p.q * dy / d
+
+    # -- the whole field at one point -----------------------------------------------------------
+    def sample(self, x: float, y: float, grid: OccupancyGrid, goal: np.ndarray,
+               sources: tuple[VirtualSource, ...] = ()) -> FieldSample:
+        """Potential and force at ``(x, y)``."""
+        p = self.p
+        ua, fax, fay = self.attractive(x, y, goal)
+        cand = grid.window(x, y, self._search_m + grid.cell_m)
+        ur = 0.0
+        frx = fry = 0.0
+        nearest = None
+        clearance = math.inf
+        if cand.shape[0]:
+            d2 = (cand[:, 0] - x) ** 2 + (cand[:, 1] - y) ** 2
+            k = int(np.argmin(d2))
+            dist = math.sqrt(float(d2[k]))
+            nearest = cand[k]
+            clearance = dist - self.radius
+            ur, du = khatib(clearance, p.kr, p.rho0, p.rho_min)
+            if du != 0.0 and dist > 0.0:
+                frx = -du * (x - float(nearest[0])) / dist
+                fry = -du * (y - float(nearest[1])) / dist
+        us = 0.0
+        fsx = fsy = 0.0
+        for s in sources:
+            u1, fx1, fy1 = self.source_term(x, y, s)
+            us += u1
+            fsx += fx1
+            fsy += fy1
+        return FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
+                           clearance, nearest)
+
+    def source_term(self, x: float, y: float, s: VirtualSource) -> tuple[float, float, float]:
+        """``(U, Fx, Fy)`` of one virtual source at a point."""
+        dx, dy = x - s.position[0], y - s.position[1]
+        dist = math.hypot(dx, dy)
+        rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, self.p.rho_min)
+        u, du = khatib(dist - self.radius, s.gain, s.influence_m, rho_c)
+        if du == 0.0 or dist == 0.0:
+            return u, 0.0, 0.0
+        return u, -du * dx / dist, -du * dy / dist
+
+    def potential(self, x: float, y: float, grid: OccupancyGrid, goal: np.ndarray,
+                  sources: tuple[VirtualSource, ...] = ()) -> float:
+        """Total potential at a point."""
+        return self.sample(x, y, grid, goal, sources).u
+
+    # -- the whole image (display only) ---------------------------------------------------------
+    def image(self, grid: OccupancyGrid, goal: np.ndarray, sources: tuple[VirtualSource, ...] = ()) -> FieldImage:
+        """Potential and ``-grad U`` at every cell centre (a full distance transform: display only)."""
+        p = self.p
+        c = grid.cell_m
+        xs = grid.x0 + (np.arange(grid.nx) + 0.5) * c
+        ys = grid.y0 + (np.arange(grid.ny) + 0.5) * c
+        X, Y = np.meshgrid(xs, ys)
+        gx, gy = float(goal[0]), float(goal[1])
+        dx, dy = X - gx, Y - gy
+        d = np.hypot(dx, dy)
+        near = d <= p.d_max
+        u = np.where(near, 0.5 * p.ka * d * d, 0.5 * p.ka * p.d_max**2 + p.q * (d - p.d_max))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = np.where(near, p.ka, p.q / np.where(d > 0, d, 1.0))
+        fx = -scale * dx
+        fy = -scale * dy
+        if grid.n_occupied:
+            _, (iy, ix) = ndimage.distance_transform_edt(~grid.occ, return_indices=True)
+            nx_ = grid.x0 + (ix + 0.5) * c
+            ny_ = grid.y0 + (iy + 0.5) * c
+            ox, oy = X - nx_, Y - ny_
+            dist = np.hypot(ox, oy)
+            ur, du = khatib_array(dist - self.radius, p.kr, p.rho0, p.rho_min)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
+            u = u + ur
+            fx = fx + g * ox
+            fy = fy + g * oy
+        for s in sources:
+            sx, sy = X - s.position[0], Y - s.position[1]
+            dist = np.hypot(sx, sy)
+            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, p.rho_min)
+            us, du = khatib_array(dist - self.radius, s.gain, s.influence_m, rho_c)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
+            u = u + us
+            fx = fx + g * sx
+            fy = fy + g * sy
+        return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
+                          x0=grid.x0, y0=grid.y0, cell_m=c)

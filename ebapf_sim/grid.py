@@ -1,0 +1,98 @@
+"""The robot's occupancy grid: what its range sensor has seen, and nothing else.
+
+Cell ``(iy, ix)`` covers ``x in [x0 + ix*cell, x0 + (ix+1)*cell)``, ``y in [y0 + iy*cell, ...)``;
+the array is row-major with ``iy`` (world y) increasing with the row index. A cell is 1 once a
+beam has ended in it; unknown cells count as free. Cells are only ever added.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ebapf_sim.sensors import Scan
+
+
+class OccupancyGrid:
+    """Hits-only occupancy grid over the world bounds."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], cell_m: float):
+        if not cell_m > 0.0:
+            raise ValueError("cell must be > 0")
+        self.x0, self.y0 = float(bounds[0]), float(bounds[1])
+        self.cell_m = float(cell_m)
+        self.nx = max(1, math.ceil((bounds[2] - bounds[0]) / cell_m - 1e-9))
+        self.ny = max(1, math.ceil((bounds[3] - bounds[1]) / cell_m - 1e-9))
+        self.occ = np.zeros((self.ny, self.nx), dtype=bool)
+        self._pts = np.empty((256, 2))
+        self.n_occupied = 0
+        self.version = 0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.ny, self.nx
+
+    @property
+    def occupied_centers(self) -> np.ndarray:
+        """World coordinates of every occupied cell centre, in order of discovery."""
+        return self._pts[: self.n_occupied]
+
+    def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(ix, iy)`` of the cells holding ``points`` (N, 2), clipped to the grid."""
+        inv = 1.0 / self.cell_m
+        ix = np.clip(((points[:, 0] - self.x0) * inv).astype(np.intp), 0, self.nx - 1)
+        iy = np.clip(((points[:, 1] - self.y0) * inv).astype(np.intp), 0, self.ny - 1)
+        return ix, iy
+
+    def center(self, ix: np.ndarray | int, iy: np.ndarray | int) -> np.ndarray:
+        """World coordinates of cell centres."""
+        return np.stack([self.x0 + (np.asarray(ix) + 0.5) * self.cell_m,
+                         self.y0 + (np.asarray(iy) + 0.5) * self.cell_m], axis=-1)
+
+    def integrate(self, scan: Scan) -> int:
+        """Mark the cells where beams ended on an obstacle. Returns how many cells are new."""
+        if not scan.hit.any():
+            return 0
+        ix, iy = self.cell_of(scan.points[scan.hit])
+        fresh = ~self.occ[iy, ix]
+        if not fresh.any():
+            return 0
+        flat = np.unique(iy[fresh] * self.nx + ix[fresh])
+        ny_, nx_ = np.divmod(flat, self.nx)
+        self.occ[ny_, nx_] = True
+        self._append(self.center(nx_, ny_))
+        self.version += 1
+        return int(flat.shape[0])
+
+    def mark_points(self, points: np.ndarray) -> int:
+        """Mark arbitrary world points as occupied (tests and tools)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        n = pts.shape[0]
+        fake = Scan(origin=np.zeros(2), angles=np.zeros(n), ranges=np.zeros(n), hit=np.ones(n, bool), points=pts)
+        return self.integrate(fake)
+
+    def _append(self, centers: np.ndarray) -> None:
+        n = centers.shape[0]
+        if self.n_occupied + n > self._pts.shape[0]:
+            grown = np.empty((max(2 * self._pts.shape[0], self.n_occupied + n), 2))
+            grown[: self.n_occupied] = self._pts[: self.n_occupied]
+            self._pts = grown
+        self._pts[self.n_occupied: self.n_occupied + n] = centers
+        self.n_occupied += n
+
+    def window(self, x: float, y: float, radius_m: float) -> np.ndarray:
+        """Centres of occupied cells whose centre may lie within ``radius_m`` of ``(x, y)``."""
+        inv = 1.0 / self.cell_m
+        r = radius_m * inv
+        ix0 = max(int(math.floor((x - self.x0) * inv - r)), 0)
+        ix1 = min(int(math.floor((x - self.x0) * inv + r)) + 1, self.nx)
+        iy0 = max(int(math.floor((y - self.y0) * inv - r)), 0)
+        iy1 = min(int(math.floor((y - self.y0) * inv + r)) + 1, self.ny)
+        if ix0 >= ix1 or iy0 >= iy1:
+            return np.empty((0, 2))
+        sub = self.occ[iy0:iy1, ix0:ix1]
+        jj, ii = np.nonzero(sub)
+        if jj.shape[0] == 0:
+            return np.empty((0, 2))
+        return np.column_stack([self.x0 + (ii + ix0 + 0.5) * self.cell_m, self.y0 + (jj + iy0 + 0.5) * self.cell_m])

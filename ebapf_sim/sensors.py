@@ -1,0 +1,85 @@
+"""The range sensor: beam geometry and scans of the static world.
+
+``beam_angles`` is the one definition of beam spacing. A 360° sensor spaces ``N`` beams by
+``360/N`` (no duplicate beam at ±180°); a narrower field of view spans ``[-fov/2, +fov/2]``
+inclusive, ``fov/(N-1)`` apart, centred on the heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ebapf_sim.geometry import EdgeIndex
+
+
+def beam_angles(rays: int, fov_deg: float) -> np.ndarray:
+    """Beam angles (rad) relative to the heading."""
+    if rays < 1:
+        raise ValueError("rays must be >= 1")
+    fov = math.radians(fov_deg)
+    if fov_deg >= 360.0:
+        return -math.pi + np.arange(rays) * (2.0 * math.pi / rays)
+    if rays == 1:
+        return np.zeros(1)
+    return np.linspace(-fov / 2.0, fov / 2.0, rays)
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """One sweep of the range sensor.
+
+    Attributes:
+        origin: sensor position (world frame).
+        angles: beam directions in the world frame (rad).
+        ranges: measured range per beam (m); ``range_max`` where nothing was hit.
+        hit: whether the beam hit an obstacle within range.
+        points: end point of every beam (the hit point, or the point at ``range_max``).
+    """
+
+    origin: np.ndarray
+    angles: np.ndarray
+    ranges: np.ndarray
+    hit: np.ndarray
+    points: np.ndarray
+
+    @property
+    def hit_points(self) -> np.ndarray:
+        return self.points[self.hit]
+
+
+class RangeSensor:
+    """``N`` rays over a field of view, cast against the world's static edges.
+
+    The rays never see the robot itself (only static edges are cast against). Range noise,
+    if any, is Gaussian with ``noise_std_m``, drawn from the generator passed to ``scan``,
+    applied to hits only and clipped to ``[0, range_m]``.
+    """
+
+    def __init__(self, *, rays: int, range_m: float, fov_deg: float, noise_std_m: float,
+                 edges: np.ndarray, bounds: tuple[float, float, float, float]):
+        self.rays = rays
+        self.range_m = float(range_m)
+        self.fov_deg = float(fov_deg)
+        self.noise_std_m = float(noise_std_m)
+        self.rel_angles = beam_angles(rays, fov_deg)
+        self._full_circle = fov_deg >= 360.0
+        self._dirs0 = np.column_stack([np.cos(self.rel_angles), np.sin(self.rel_angles)])
+        self.index = EdgeIndex(edges, reach_m=self.range_m, bounds=bounds)
+
+    def scan(self, origin: np.ndarray, heading_rad: float, rng: np.random.Generator | None = None) -> Scan:
+        """Cast all beams from ``origin`` with the sensor pointing at ``heading_rad``."""
+        if self._full_circle and heading_rad == 0.0:
+            angles = self.rel_angles
+            dirs = self._dirs0
+        else:
+            angles = self.rel_angles + heading_rad
+            dirs = np.column_stack([np.cos(angles), np.sin(angles)])
+        ranges, hit = self.index.cast(origin, dirs, self.range_m)
+        if self.noise_std_m > 0.0 and rng is not None:
+            noisy = ranges + rng.normal(0.0, self.noise_std_m, ranges.shape[0])
+            ranges = np.where(hit, np.clip(noisy, 0.0, self.range_m), ranges)
+        points = origin + dirs * ranges[:, None]
+        return Scan(origin=origin, angles=angles, ranges=ranges, hit=hit, points=points)
