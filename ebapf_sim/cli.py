@@ -119,7 +119,12 @@ def run(
         split_params(controller, overrides, w)  # validate everything before any file is touched
         recorder = None
         if record is not None:
-            from ebapf_sim.recording import RecordingPathError, RerunRecorder, check_record_path, default_record_path
+            from ebapf_sim.recording import (
+                RecordingPathError,
+                RerunRecorder,
+                check_record_path,
+                default_record_path,
+            )
 
             path = default_record_path(w.name, controller, seed) if str(record) == "auto" else record
             try:

@@ -11,6 +11,7 @@ its radius per substep and can never tunnel through a wall.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pymunk
 
