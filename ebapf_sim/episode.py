@@ -196,10 +196,8 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
                 step_events.append(Event("contact", step, (float(pos[0]), float(pos[1])),
                                          f"contact #{contacts_seen} with an obstacle"))
             events.extend(step_events)
-            if rec.wants_field(step, new_cells > 0, trace.sources_changed):
-                fimg = ctrl.field_image(obs)
-            else:
-                fimg = None
+            wants = rec.wants_field(step, new_cells > 0, trace.sources_changed)
+            fimg = ctrl.field_image(obs) if wants else None
             rec.log_step(StepRecord(step=step, time_s=step * sim_p.dt, position=pos, velocity=vel, scan=scan,
                                     command=cmd, trace=dataclasses.replace(trace, events=tuple(step_events)),
                                     distance_to_goal_m=dist, true_clearance_m=clear, contacts=sim.contacts,
