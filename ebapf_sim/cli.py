@@ -215,14 +215,15 @@ def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Di
         files = _world_files(directory)
     except BadInput as exc:
         raise fail(str(exc)) from None
-    table = Table("file", "name", "size (m)", "obstacles", "description")
+    table = Table("file", "name", "size (m)", "obstacles")
+    table.add_column("description", overflow="ellipsis", no_wrap=True, max_width=60)
     for f in files:
         try:
             w = load_world(f)
         except WorldError as exc:
-            table.add_row(str(f), "[red]invalid[/]", "", "", str(exc.message))
+            table.add_row(f.name, "[red]invalid[/]", "", "", str(exc.message))
             continue
-        table.add_row(str(f), w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)), w.description)
+        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)), w.description)
     out.print(table)
 
 

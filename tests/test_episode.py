@@ -1,0 +1,126 @@
+"""Episode runner: determinism, result contract, concave obstacles and random valid worlds."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ebapf_sim.controllers import ParamError
+from ebapf_sim.episode import RESULT_FIELDS, run_episode
+from ebapf_sim.physics import Simulation
+from ebapf_sim.world import WorldError, world_from_dict
+
+
+def strip_wall(d):
+    return {k: v for k, v in d.items() if k != "wall_time_s"}
+
+
+def test_same_seed_same_trajectory_bit_for_bit(world_of):
+    w = world_of("paper_wall_gap")
+    a = run_episode(w, "ebapf", seed=3, compute_optimal=False)
+    b = run_episode(w, "ebapf", seed=3, compute_optimal=False)
+    assert np.array_equal(a.trajectory, b.trajectory)
+    assert strip_wall(a.as_dict()) == strip_wall(b.as_dict())
+    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
+
+
+def test_different_seeds_differ(world_of):
+    w = world_of("paper_wall_gap")
+    a = run_episode(w, "ebapf", seed=1, compute_optimal=False)
+    b = run_episode(w, "ebapf", seed=2, compute_optimal=False)
+    assert not np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_noisy_sensor_is_deterministic_per_seed(world_of):
+    data = {"name": "noisy", "bounds": [0, 0, 12, 8], "robot": {"start": [1.05, 4.05]},
+            "goal": {"position": [11.05, 4.05]}, "sensor": {"noise_std": 0.03},
+            "obstacles": [{"circle": {"center": [6.05, 4.05], "radius": 0.8}}]}
+    w = world_from_dict(data)
+    a = run_episode(w, "ebapf", seed=5, max_steps=600, compute_optimal=False)
+    b = run_episode(w, "ebapf", seed=5, max_steps=600, compute_optimal=False)
+    c = run_episode(w, "ebapf", seed=6, max_steps=600, compute_optimal=False)
+    assert np.array_equal(a.trajectory, b.trajectory)
+    assert not np.array_equal(a.trajectory, c.trajectory)
+
+
+def test_result_contract(world_of):
+    r = run_episode(world_of("paper_collinear"), "ebapf", seed=0)
+    d = r.as_dict()
+    assert tuple(d) == RESULT_FIELDS
+    assert d["reached_goal"] and d["outcome"] == "reached_goal"
+    assert d["steps"] == r.trajectory.shape[0] - 1
+    assert d["sim_time_s"] == pytest.approx(d["steps"] * 0.05)
+    steps = np.diff(r.trajectory, axis=0)
+    assert d["path_length_m"] == pytest.approx(np.hypot(steps[:, 0], steps[:, 1]).sum())
+    assert d["optimal_length_m"] is not None and d["path_length_m"] >= d["optimal_length_m"] - 1e-6
+    straight = 16.0
+    assert d["optimal_length_m"] > straight  # the obstacle is in the way
+    assert d["min_clearance_m"] > 0 and d["collisions"] == 0
+    goal = np.array([18.05, 6.05])
+    assert np.hypot(*(r.trajectory[-1] - goal)) <= 0.3
+
+
+def test_timeout_outcome(world_of):
+    r = run_episode(world_of("paper_collinear"), "ebapf", seed=0, max_steps=50, compute_optimal=False)
+    assert r.outcome == "timeout" and r.steps == 50 and not r.reached_goal
+
+
+def test_unknown_parameter_is_rejected(world_of):
+    with pytest.raises(ParamError, match="unknown parameter"):
+        run_episode(world_of("paper_collinear"), "apf", params={"nope": 1})
+    with pytest.raises(ParamError, match="dt"):
+        run_episode(world_of("paper_collinear"), "apf", params={"dt": "-1"})
+
+
+U_TRAP = [[4, 3], [7, 3], [7, 7], [4, 7], [4, 6.4], [6.4, 6.4], [6.4, 3.6], [4, 3.6]]
+
+
+def test_concave_obstacle_is_not_filled_in():
+    """A U-shaped polygon keeps its cavity: rays see into it and the robot can drive into it."""
+    w = world_from_dict({"name": "u", "bounds": [0, 0, 10, 10.1], "robot": {"start": [1.05, 5.05]},
+                         "goal": {"position": [9.05, 5.05]}, "obstacles": [{"polygon": U_TRAP}]})
+    sim = Simulation(w, dt=0.05, substeps=5)
+    # a ray from outside the mouth into the cup travels to the inner wall at x = 6.4
+    hit = sim.raycast(np.array([3.0, 5.0]), np.array([9.0, 5.0]))
+    assert hit is not None and hit[0] == pytest.approx(3.4)
+    # classical APF drives into the cup and stalls inside it (the convex hull would stop it at x = 4)
+    r = run_episode(w, "apf", seed=0, compute_optimal=False)
+    assert r.outcome == "stalled"
+    assert 4.3 < r.trajectory[-1, 0] < 6.4 - 0.25
+    assert r.collisions == 0
+
+
+@st.composite
+def random_worlds(draw):
+    n = draw(st.integers(0, 6))
+    obstacles = []
+    for _ in range(n):
+        cx = draw(st.floats(2.0, 10.0))
+        cy = draw(st.floats(1.5, 8.5))
+        if draw(st.booleans()):
+            obstacles.append({"circle": {"center": [cx, cy], "radius": draw(st.floats(0.2, 1.2))}})
+        else:
+            w_, h_ = draw(st.floats(0.2, 2.0)), draw(st.floats(0.2, 2.0))
+            obstacles.append({"polygon": [[cx, cy], [cx + w_, cy], [cx + w_, cy + h_], [cx, cy + h_]]})
+    start = [draw(st.floats(0.4, 1.6)), draw(st.floats(0.4, 9.6))]
+    goal = [draw(st.floats(10.5, 11.6)), draw(st.floats(0.4, 9.6))]
+    return {"name": "h", "bounds": [0, 0, 12, 10], "robot": {"start": start}, "goal": {"position": goal},
+            "sensor": {"rays": draw(st.integers(1, 48)), "noise_std": draw(st.sampled_from([0.0, 0.02]))},
+            "obstacles": obstacles}
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(data=random_worlds(), controller=st.sampled_from(["apf", "ebapf"]), seed=st.integers(0, 2**32 - 1))
+def test_random_valid_worlds_run_without_nan(data, controller, seed):
+    try:
+        w = world_from_dict(data)
+    except WorldError:
+        return  # an invalid draw (start inside an obstacle, ...) is the loader's business
+    r = run_episode(w, controller, seed=seed, max_steps=300, compute_optimal=False)
+    assert np.all(np.isfinite(r.trajectory))
+    assert math.isfinite(r.path_length_m) and math.isfinite(r.min_clearance_m)
+    x0, y0, x1, y1 = w.bounds
+    assert np.all((r.trajectory[:, 0] > x0) & (r.trajectory[:, 0] < x1))
+    assert np.all((r.trajectory[:, 1] > y0) & (r.trajectory[:, 1] < y1))

@@ -1,0 +1,145 @@
+"""Field math against analytic values and finite differences."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ebapf_sim.field import FieldParams, PotentialField, khatib, saturation_clearance
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.types import VirtualSource
+
+P = FieldParams()  # ka=1, q=2, d_max=2, kr=0.5, rho0=1, rho_min=0.02
+R = 0.25
+GOAL = np.array([8.0, 5.0])
+
+
+def empty_grid():
+    return OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
+
+
+def grid_with(points):
+    g = empty_grid()
+    g.mark_points(np.asarray(points, float))
+    return g
+
+
+def field(**kw):
+    return PotentialField(P, robot_radius_m=R, **kw)
+
+
+def test_attraction_quadratic_inside_d_max():
+    f = field()
+    s = f.sample(7.0, 5.5, empty_grid(), GOAL)
+    d = math.hypot(1.0, 0.5)
+    assert s.u_att == pytest.approx(0.5 * P.ka * d * d)
+    np.testing.assert_allclose(s.f_att, [P.ka * 1.0, -P.ka * 0.5])
+
+
+def test_attraction_capped_beyond_d_max():
+    f = field()
+    s = f.sample(1.0, 5.0, empty_grid(), GOAL)  # 7 m from the goal
+    assert np.hypot(*s.f_att) == pytest.approx(P.q)
+    np.testing.assert_allclose(s.f_att, [P.q, 0.0])
+    assert s.u_att == pytest.approx(0.5 * P.ka * P.d_max**2 + P.q * (7.0 - P.d_max))
+
+
+def test_repulsion_khatib_value_and_direction():
+    g = grid_with([[5.05, 5.05]])  # one occupied cell, centre (5.05, 5.05)
+    f = field()
+    x, y = 5.05 - 0.75, 5.05  # 0.75 m from the centre: clearance 0.5 m
+    s = f.sample(x, y, g, GOAL)
+    rho = 0.5
+    assert s.clearance_m == pytest.approx(rho)
+    assert s.u_rep == pytest.approx(0.5 * P.kr * (1 / rho - 1 / P.rho0) ** 2)
+    mag = P.kr * (1 / rho - 1 / P.rho0) / rho**2
+    np.testing.assert_allclose(s.f_rep, [-mag, 0.0], atol=1e-12)
+
+
+def test_zero_repulsion_beyond_rho0():
+    g = grid_with([[5.05, 5.05]])
+    s = field().sample(5.05 - (P.rho0 + R + 0.01), 5.05, g, GOAL)
+    assert s.u_rep == 0.0
+    np.testing.assert_array_equal(s.f_rep, [0.0, 0.0])
+
+
+def test_finite_at_contact_and_inside():
+    g = grid_with([[5.05, 5.05]])
+    f = field()
+    for x in (5.05 - R, 5.05 - R + 0.001, 5.05 - 0.01, 5.05):
+        s = f.sample(x, 5.05, g, GOAL)
+        assert math.isfinite(s.u) and np.all(np.isfinite(s.f_total))
+    # below rho_min the force keeps its largest value, pointing out of the obstacle
+    s = f.sample(5.05 - R - 0.0, 5.05, g, GOAL)
+    cap = P.kr * (1 / P.rho_min - 1 / P.rho0) / P.rho_min**2
+    assert np.hypot(*s.f_rep) == pytest.approx(cap)
+    assert s.f_rep[0] < 0
+
+
+def test_khatib_continuous_at_rho_min():
+    below = khatib(P.rho_min - 1e-9, 1.0, 1.0, P.rho_min)
+    above = khatib(P.rho_min + 1e-9, 1.0, 1.0, P.rho_min)
+    assert below[0] == pytest.approx(above[0], rel=1e-6)
+    assert below[1] == pytest.approx(above[1], rel=1e-5)
+
+
+def test_force_is_negative_gradient_finite_differences():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(2.0, 8.0, size=(25, 2))
+    g = grid_with(pts)
+    src = VirtualSource(ident=0, position=(4.0, 4.0), spawn_point=(4.0, 5.0), radius_m=1.0, gain=4.0,
+                        influence_m=2.5, born_step=0)
+    f = field(source_fmax=4.0)
+    h = 1e-6
+    checked = 0
+    for x, y in rng.uniform(1.0, 9.0, size=(300, 2)):
+        s = f.sample(x, y, g, GOAL, (src,))
+        # skip points near a tie between two nearest cells (the field is not differentiable there)
+        c = g.occupied_centers
+        d = np.sort(np.hypot(c[:, 0] - x, c[:, 1] - y))
+        if d[1] - d[0] < 1e-3:
+            continue
+        gx = (f.potential(x + h, y, g, GOAL, (src,)) - f.potential(x - h, y, g, GOAL, (src,))) / (2 * h)
+        gy = (f.potential(x, y + h, g, GOAL, (src,)) - f.potential(x, y - h, g, GOAL, (src,))) / (2 * h)
+        np.testing.assert_allclose(s.f_total, [-gx, -gy], rtol=1e-4, atol=1e-5)
+        checked += 1
+    assert checked > 200
+
+
+def test_source_force_capped():
+    src = VirtualSource(ident=0, position=(5.0, 5.0), spawn_point=(5.0, 5.0), radius_m=1.0, gain=4.0,
+                        influence_m=2.5, born_step=0)
+    f = field(source_fmax=3.0)
+    mags = [np.hypot(*f.sample(5.0 + d, 5.0, empty_grid(), GOAL, (src,)).f_src) for d in np.linspace(0.26, 3, 60)]
+    assert max(mags) == pytest.approx(3.0, rel=1e-6)
+    rc = saturation_clearance(4.0, 2.5, 3.0, P.rho_min)
+    assert 4.0 * (1 / rc - 1 / 2.5) / rc**2 == pytest.approx(3.0, rel=1e-9)
+    # beyond its range the source does nothing
+    assert np.hypot(*f.sample(5.0 + 2.5 + R + 0.01, 5.0, empty_grid(), GOAL, (src,)).f_src) == 0.0
+
+
+def test_image_matches_point_samples():
+    rng = np.random.default_rng(5)
+    g = grid_with(rng.uniform(2.0, 8.0, size=(15, 2)))
+    src = VirtualSource(ident=0, position=(3.0, 6.0), spawn_point=(3.0, 5.0), radius_m=1.0, gain=4.0,
+                        influence_m=2.5, born_step=0)
+    f = field(source_fmax=4.0)
+    img = f.image(g, GOAL, (src,))
+    assert img.u.shape == (g.ny, g.nx)
+    c = g.occupied_centers
+    for iy, ix in rng.integers(0, 100, size=(200, 2)):
+        x, y = img.x0 + (ix + 0.5) * img.cell_m, img.y0 + (iy + 0.5) * img.cell_m
+        d = np.sort(np.hypot(c[:, 0] - x, c[:, 1] - y))
+        if d[1] - d[0] < 1e-6:
+            continue
+        s = f.sample(x, y, g, GOAL, (src,))
+        assert img.u[iy, ix] == pytest.approx(s.u, rel=1e-5, abs=1e-5)
+        np.testing.assert_allclose([img.fx[iy, ix], img.fy[iy, ix]], s.f_total, rtol=1e-4, atol=1e-4)
+    assert np.all(np.isfinite(img.u))
+
+
+def test_params_validated():
+    with pytest.raises(ValueError, match="rho_min"):
+        FieldParams(rho_min=2.0)
+    with pytest.raises(ValueError, match="kr"):
+        FieldParams(kr=-1.0)

@@ -1,0 +1,53 @@
+"""Occupancy grid integration."""
+
+import math
+
+import numpy as np
+
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.sensors import RangeSensor
+from tests.conftest import box_world
+
+
+def test_cells_and_centres():
+    g = OccupancyGrid((0.0, 0.0, 2.0, 1.0), 0.1)
+    assert g.shape == (10, 20)
+    ix, iy = g.cell_of(np.array([[0.0, 0.0], [0.15, 0.95], [2.0, 1.0]]))
+    np.testing.assert_array_equal(ix, [0, 1, 19])
+    np.testing.assert_array_equal(iy, [0, 9, 9])
+    np.testing.assert_allclose(g.center(1, 9), [0.15, 0.95])
+
+
+def test_integrate_marks_only_hit_cells_and_counts_new_ones():
+    w = box_world([[(6, 4), (7, 4), (7, 6), (6, 6)]], start=(3.0, 5.0), goal=(9.0, 9.0))
+    sen = RangeSensor(rays=1, range_m=5.0, fov_deg=1.0, noise_std_m=0.0, edges=w.edges(), bounds=w.bounds)
+    g = OccupancyGrid(w.bounds, 0.1)
+    scan = sen.scan(np.array([3.0, 5.05]), 0.0)
+    assert g.integrate(scan) == 1
+    assert g.occ.sum() == 1
+    assert g.occ[50, 60]  # hit at (6.0, 5.05): cell ix=60, iy=50
+    assert g.integrate(scan) == 0  # nothing new
+    assert g.version == 1
+    np.testing.assert_allclose(g.occupied_centers, [[6.05, 5.05]])
+
+
+def test_grid_only_holds_what_was_seen():
+    w = box_world([[(6, 4), (7, 4), (7, 6), (6, 6)]], start=(3.0, 5.0), goal=(9.0, 9.0))
+    sen = RangeSensor(rays=36, range_m=2.0, fov_deg=360.0, noise_std_m=0.0, edges=w.edges(), bounds=w.bounds)
+    g = OccupancyGrid(w.bounds, 0.1)
+    g.integrate(sen.scan(np.array([3.0, 5.0]), 0.0))
+    assert g.n_occupied == 0  # everything is more than 2 m away: unknown counts as free
+    g.integrate(sen.scan(np.array([5.0, 5.0]), 0.0))
+    assert g.n_occupied > 0
+    c = g.occupied_centers
+    assert np.all(np.abs(c[:, 0] - 6.05) < 0.06)  # only the obstacle's near face is known
+
+
+def test_window_search():
+    g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
+    g.mark_points(np.array([[5.05, 5.05], [9.95, 9.95]]))
+    near = g.window(5.5, 5.0, 1.0)
+    np.testing.assert_allclose(near, [[5.05, 5.05]])
+    assert g.window(1.0, 1.0, 1.0).shape == (0, 2)
+    d = math.hypot(9.95 - 9.0, 9.95 - 9.0)
+    assert g.window(9.0, 9.0, d + 0.1).shape[0] == 1

@@ -1,0 +1,97 @@
+"""Range sensor against exact geometry and against pymunk's ray queries."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ebapf_sim.physics import Simulation
+from ebapf_sim.sensors import RangeSensor, beam_angles
+from tests.conftest import box_world
+
+
+def sensor_for(world, **kw):
+    s = world.sensor
+    args = dict(rays=s.rays, range_m=s.range_m, fov_deg=s.fov_deg, noise_std_m=s.noise_std_m)
+    args.update(kw)
+    return RangeSensor(**args, edges=world.edges(), bounds=world.bounds)
+
+
+def test_beam_angles_full_circle_and_fov():
+    a = beam_angles(36, 360.0)
+    assert a.shape == (36,)
+    np.testing.assert_allclose(np.diff(a), 2 * math.pi / 36)
+    assert a[0] == pytest.approx(-math.pi)
+    b = beam_angles(5, 90.0)
+    np.testing.assert_allclose(b, np.radians([-45, -22.5, 0, 22.5, 45]))
+    with pytest.raises(ValueError):
+        beam_angles(0, 360.0)
+
+
+def test_exact_ranges_in_a_box():
+    w = box_world(start=(3.0, 4.0), goal=(8.0, 8.0))
+    sen = sensor_for(w, rays=4, range_m=20.0)
+    scan = sen.scan(np.array([3.0, 4.0]), 0.0)
+    # beams at -180, -90, 0, 90 degrees -> walls at x=0, y=0, x=10, y=10
+    np.testing.assert_allclose(scan.ranges, [3.0, 4.0, 7.0, 6.0], atol=1e-12)
+    assert scan.hit.all()
+    np.testing.assert_allclose(scan.points[2], [10.0, 4.0], atol=1e-12)
+
+
+def test_diagonal_hit_on_a_square():
+    sq = [(5, 5), (7, 5), (7, 7), (5, 7)]
+    w = box_world([sq], start=(2.0, 2.0), goal=(9.0, 1.0))
+    sen = sensor_for(w, rays=1, fov_deg=10.0, range_m=10.0)
+    scan = sen.scan(np.array([2.0, 2.0]), math.pi / 4)
+    assert scan.hit[0]
+    assert scan.ranges[0] == pytest.approx(3.0 * math.sqrt(2), abs=1e-12)
+
+
+def test_misses_beyond_range():
+    w = box_world(start=(5.0, 5.0))
+    scan = sensor_for(w, rays=8, range_m=3.0).scan(np.array([5.0, 5.0]), 0.0)
+    assert not scan.hit.any()
+    np.testing.assert_allclose(scan.ranges, 3.0)
+
+
+def test_matches_pymunk_segment_query(world_of):
+    w = world_of("paper_complex")
+    sim = Simulation(w, dt=0.05, substeps=5)
+    sen = sensor_for(w, rays=72)
+    rng = np.random.default_rng(0)
+    n = 0
+    while n < 25:
+        p = rng.uniform([0.5, 0.5], [19.5, 19.5])
+        if w.clearance(p) < 0.05:
+            continue
+        n += 1
+        scan = sen.scan(p, rng.uniform(-math.pi, math.pi))
+        for k in range(scan.angles.shape[0]):
+            end = p + sen.range_m * np.array([math.cos(scan.angles[k]), math.sin(scan.angles[k])])
+            oracle = sim.raycast(p, end)
+            assert scan.hit[k] == (oracle is not None)
+            if oracle is not None:
+                assert abs(scan.ranges[k] - oracle[0]) < 1e-9
+                np.testing.assert_allclose(scan.points[k], oracle[1], atol=1e-9)
+
+
+def test_rays_never_hit_the_robot(world_of):
+    w = world_of("paper_collinear")
+    sim = Simulation(w, dt=0.05, substeps=5)
+    p = sim.position
+    for ang in np.linspace(-math.pi, math.pi, 16, endpoint=False):
+        end = p + 0.1 * np.array([math.cos(ang), math.sin(ang)])
+        assert sim.raycast(p, end) is None  # the robot's own disc is filtered out
+
+
+def test_noise_is_seeded_and_has_the_right_spread():
+    w = box_world(start=(5.0, 5.0))
+    sen = sensor_for(w, rays=360, range_m=20.0, noise_std_m=0.05)
+    p = np.array([5.0, 5.0])
+    clean = sensor_for(w, rays=360, range_m=20.0).scan(p, 0.0).ranges
+    a = sen.scan(p, 0.0, np.random.default_rng(1)).ranges
+    b = sen.scan(p, 0.0, np.random.default_rng(1)).ranges
+    np.testing.assert_array_equal(a, b)
+    err = a - clean
+    assert abs(err.mean()) < 0.01
+    assert 0.04 < err.std() < 0.06
