@@ -35,7 +35,7 @@ class SimParams:
     """
 
     dt: float = 0.05
-    substeps: int = 5
+    substeps: int = 2
     cell: float = 0.1
     max_steps: int = 4000
 

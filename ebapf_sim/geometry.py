@@ -41,7 +41,7 @@ class EdgeIndex:
         lo = edges.min(axis=1)
         hi = edges.max(axis=1)
         self.reach_m = float(reach_m)
-        self.bucket_m = max(self.reach_m, 1e-3)
+        self.bucket_m = max(self.reach_m / 2.0, 1e-3)
         self.x0, self.y0 = float(bounds[0]), float(bounds[1])
         nx = max(1, math.ceil((bounds[2] - bounds[0]) / self.bucket_m))
         ny = max(1, math.ceil((bounds[3] - bounds[1]) / self.bucket_m))
@@ -60,13 +60,21 @@ class EdgeIndex:
         # per-bucket contiguous copies: the hot loop then does no fancy indexing
         self._bucket_a = [self.a[idx] for idx in self._buckets]
         self._bucket_d = [self.d[idx] for idx in self._buckets]
+        self._bucket_box = [np.concatenate([lo[idx], hi[idx]], axis=1) for idx in self._buckets]
 
-    def candidates(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-        """Edge starts and direction vectors that a ray from ``(x, y)`` may hit."""
+    def candidates(self, x: float, y: float, reach_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Edge starts and direction vectors that a ray of length ``reach_m`` from ``(x, y)`` may hit.
+
+        The bucket's list is narrowed to edges whose bounding box meets the square of half-side
+        ``reach_m`` around the point.
+        """
         i = min(max(int((x - self.x0) / self.bucket_m), 0), self.nx - 1)
         j = min(max(int((y - self.y0) / self.bucket_m), 0), self.ny - 1)
         k = j * self.nx + i
-        return self._bucket_a[k], self._bucket_d[k]
+        r = self.reach_m if reach_m is None else reach_m
+        box = self._bucket_box[k]
+        keep = (box[:, 2] >= x - r) & (box[:, 0] <= x + r) & (box[:, 3] >= y - r) & (box[:, 1] <= y + r)
+        return self._bucket_a[k][keep], self._bucket_d[k][keep]
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays from ``origin`` along unit ``dirs`` (N, 2).
@@ -75,7 +83,7 @@ class EdgeIndex:
             ``(ranges, hit)``: distance to the first edge along each ray (``max_range`` on a miss)
             and a boolean hit mask.
         """
-        a, d = self.candidates(float(origin[0]), float(origin[1]))
+        a, d = self.candidates(float(origin[0]), float(origin[1]), max_range)
         return cast_rays(origin, dirs, a, d, max_range)
 
 
@@ -100,10 +108,11 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, a: np.ndarray, d: np.ndarray
     wxd = w[:, 0] * dy - w[:, 1] * dx  # (E,)   w x d
     wxu = w[:, 0] * uy - w[:, 1] * ux  # (N, E) w x u
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = wxd / denom
-        s = wxu / denom
-    ok = (np.abs(denom) > 1e-15) & (t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0)
-    t = np.where(ok, t, np.inf)
+        inv = 1.0 / denom  # parallel segments give inf/nan, which fail every test below
+        t = wxd * inv
+        s = wxu * inv
+    miss = ~((t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0))
+    t[miss] = np.inf
     ranges = t.min(axis=1)
     hit = np.isfinite(ranges)
     ranges[~hit] = max_range

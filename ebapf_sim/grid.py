@@ -25,6 +25,9 @@ class OccupancyGrid:
         self.nx = max(1, math.ceil((bounds[2] - bounds[0]) / cell_m - 1e-9))
         self.ny = max(1, math.ceil((bounds[3] - bounds[1]) / cell_m - 1e-9))
         self.occ = np.zeros((self.ny, self.nx), dtype=bool)
+        self._flat = self.occ.reshape(-1)  # a view: flat cell index iy * nx + ix
+        self._origin = np.array([self.x0, self.y0])
+        self._max_ij = np.array([self.nx - 1, self.ny - 1])
         self._pts = np.empty((256, 2))
         self.n_occupied = 0
         self.version = 0
@@ -52,16 +55,19 @@ class OccupancyGrid:
 
     def integrate(self, scan: Scan) -> int:
         """Mark the cells where beams ended on an obstacle. Returns how many cells are new."""
-        if not scan.hit.any():
+        pts = scan.points[scan.hit]
+        if pts.shape[0] == 0:
             return 0
-        ix, iy = self.cell_of(scan.points[scan.hit])
-        fresh = ~self.occ[iy, ix]
+        ij = ((pts - self._origin) * (1.0 / self.cell_m)).astype(np.intp)
+        np.clip(ij, 0, self._max_ij, out=ij)
+        flat = ij[:, 1] * self.nx + ij[:, 0]
+        fresh = ~self._flat[flat]
         if not fresh.any():
             return 0
-        flat = np.unique(iy[fresh] * self.nx + ix[fresh])
-        ny_, nx_ = np.divmod(flat, self.nx)
-        self.occ[ny_, nx_] = True
-        self._append(self.center(nx_, ny_))
+        flat = np.unique(flat[fresh])
+        self._flat[flat] = True
+        iy, ix = np.divmod(flat, self.nx)
+        self._append(self.center(ix, iy))
         self.version += 1
         return int(flat.shape[0])
 

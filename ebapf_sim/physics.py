@@ -105,7 +105,7 @@ class Simulation:
         """Whether the robot is in contact with an obstacle right now."""
         return self._touching > 0
 
-    def clearance(self, max_distance: float = 50.0) -> float:
+    def clearance(self, max_distance: float = 5.0) -> float:
         """True distance from the robot's disc to the nearest obstacle or wall (negative if overlapping)."""
         p = self.body.position
         info = self.space.point_query_nearest((p.x, p.y), max_distance, self._query_filter)

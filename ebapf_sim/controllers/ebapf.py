@@ -30,10 +30,10 @@ class EbapfParams(ApfParams):
     """
 
     R: float = 1.0
-    sigma_deg: float = 45.0
-    source_kr: float = 4.0
+    sigma_deg: float = 30.0
+    source_kr: float = 5.0
     source_rho0: float = 2.5
-    source_fmax: float = 4.0
+    source_fmax: float = 5.0
     vanish: str = "spawn"
     max_equilibria: int = 0
 
