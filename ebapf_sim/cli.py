@@ -215,15 +215,17 @@ def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Di
         files = _world_files(directory)
     except BadInput as exc:
         raise fail(str(exc)) from None
-    table = Table("file", "name", "size (m)", "obstacles")
-    table.add_column("description", overflow="ellipsis", no_wrap=True, max_width=60)
+    table = Table()
+    for col in ("file", "name", "size (m)", "obstacles"):
+        table.add_column(col, no_wrap=True)
     for f in files:
         try:
             w = load_world(f)
         except WorldError as exc:
-            table.add_row(f.name, "[red]invalid[/]", "", "", str(exc.message))
+            table.add_row(f.name, "[red]invalid[/]", "", "")
+            err.print(f"error: {exc}", markup=False, soft_wrap=True)
             continue
-        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)), w.description)
+        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)))
     out.print(table)
 
 
@@ -283,3 +285,4 @@ def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
 
 def main() -> None:  # pragma: no cover
     app()
+from ebapf_sim import cli_bench  # noqa: E402,F401

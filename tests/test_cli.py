@@ -1,0 +1,89 @@
+"""The `ebapf` CLI through typer's CliRunner."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from ebapf_sim.cli import app
+from tests.conftest import WORLDS
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, list(args), catch_exceptions=False)
+
+
+def test_run_json_prints_exactly_one_object():
+    r = invoke("run", str(WORLDS / "paper_collinear.toml"), "--controller", "apf", "--json")
+    assert r.exit_code == 0
+    obj = json.loads(r.stdout)  # the whole of stdout is one JSON object
+    assert obj["controller"] == "apf"
+    assert obj["outcome"] == "stalled"
+    assert obj["equilibria"] >= 1
+
+
+def test_run_by_name_with_overrides_and_summary():
+    r = invoke("run", "paper_collinear", "--seed", "2", "--set", "sigma_deg=20", "--max-steps", "3000")
+    assert r.exit_code == 0
+    assert "reached the goal" in r.stdout
+    assert "equilibria" in r.stdout
+
+
+def test_run_exits_zero_on_timeout():
+    r = invoke("run", "paper_collinear", "--max-steps", "20", "--json")
+    assert r.exit_code == 0
+    assert json.loads(r.stdout)["outcome"] == "timeout"
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["--controller", "nope"], "unknown controller 'nope'"),
+    (["--set", "kr"], "expected KEY=VALUE"),
+    (["--set", "krr=2"], "krr: unknown parameter"),
+    (["--set", "kr=abc"], "kr: expected float"),
+    (["--set", "rho_min=5"], "rho_min"),
+    (["--set", "vanish=later"], "vanish"),
+])
+def test_bad_flags_exit_2_with_one_line(args, fragment):
+    r = runner.invoke(app, ["run", "paper_collinear", *args])
+    assert r.exit_code == 2
+    assert fragment in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.output
+
+
+def test_bad_world_file_exit_2_and_nothing_written(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nbounds = [0, 0, 10, 10]\n[robot]\nstart = [1, 1]\nradius = -1\n[goal]\n'
+                   'position = [9, 9]\n')
+    out = tmp_path / "out.rrd"
+    r = runner.invoke(app, ["run", str(bad), "--record", str(out)])
+    assert r.exit_code == 2
+    assert r.stderr.strip() == f"error: {bad}: robot.radius: must be > 0, got -1"
+    assert not out.exists()
+    r = runner.invoke(app, ["run", str(tmp_path / "missing.toml")])
+    assert r.exit_code == 2
+    assert "no such file" in r.stderr
+
+
+def test_worlds_list_show_validate(tmp_path):
+    r = invoke("worlds", "list")
+    assert r.exit_code == 0
+    assert "paper-wall-gap" in r.stdout
+    r = invoke("worlds", "show", "paper_wall_gap")
+    assert r.exit_code == 0
+    assert 'name = "paper-wall-gap"' in r.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    r = runner.invoke(app, ["worlds", "validate", str(WORLDS / "u_trap.toml"), str(bad)])
+    assert r.exit_code == 2
+    assert "ok: " in r.stdout
+    assert f"{bad}: toml:" in r.stderr
+
+
+def test_controllers_lists_parameters():
+    r = invoke("controllers")
+    assert r.exit_code == 0
+    for key in ("sigma_deg", "source_kr", "rho0", "max_steps"):
+        assert key in r.stdout
