@@ -9,21 +9,27 @@ Method (exact visibility graph over configuration-space obstacles):
    fillet to the nearest integer, so one segment may span up to 1.5 quanta; its chord then lies
    ``d cos(3 pi / (8 q))`` from the corner, hence ``d = r / cos(3 pi / (8 q))``. The approximate
    C-obstacle contains the true one (paths never cut corners) and lies inside the inflation by ``d``.
-2. Nodes are the start, the goal and the boundary vertices of the free region where the boundary
-   turns away from free space (convex obstacle corners); reflex corners never lie on shortest paths.
-3. Edges join node pairs whose segment is locally tangent at both ring vertices (a necessary
-   condition for lying on a shortest path) and lies in the free region (prepared ``covers`` with a
-   ``1e-9`` m tolerance). Dijkstra (``scipy.sparse.csgraph``) on the resulting graph.
+2. Nodes are the start, the goal and the boundary vertices of that approximate free region where
+   the boundary turns away from free space (convex obstacle corners); reflex corners never lie on
+   shortest paths.
+3. Candidate edges join node pairs whose segment is locally tangent at both ring vertices (a
+   necessary condition for lying on a shortest path; vectorised over all pairs). A candidate is kept
+   if it is *truly* collision-free: its distance to the true obstacle polygons is at least
+   ``r - 1e-9`` m (shapely 2 ``dwithin`` on the prepared union; every node lies in the convex
+   shrunk bounds box, so the border needs no test). Dijkstra (``scipy.sparse.csgraph``) on the rest.
 
-Accuracy: the returned length ``L`` satisfies ``L* <= L <= L*_d`` where ``L*`` is the true optimum
-for radius ``r`` and ``L*_d`` the optimum for radius ``d`` (up to the ``1e-9`` m tolerance). Around
-an arc of turning angle ``theta`` the polygonal detour is at most ``d * theta`` versus the exact
-``r * theta``, so the excess is at most ``(d - r) * Theta`` where ``Theta`` is the total turning of
-the path: with the default ``q = 16`` that is ``sec(3 pi / 128) - 1 = 0.27 %`` of the arc length
-(``6.8e-4`` m per radian of turning for ``r = 0.25`` m), and exactly zero when the straight line is
-free. A gap whose width lies between ``2 r`` and ``2 d`` would be reported closed; worlds should not
-rely on passages that tight. Obstacles are the spec's own polygons (a ``circle`` is its 32-gon), so
-the optimum is measured on exactly what the simulator collides with.
+Accuracy: every edge is truly collision-free, and the graph contains the exact visibility graph of
+the approximate (polygonal) free space, so the returned length ``L`` satisfies ``L* <= L <= L*_d``,
+where ``L*`` is the true optimum for radius ``r`` and ``L*_d`` the optimum for radius ``d`` (up to
+the ``1e-9`` m tolerance). Around an arc of turning angle ``theta`` the polygonal detour is at most
+``d * theta`` versus the exact ``r * theta``, so the excess is at most ``(d - r) * Theta`` where
+``Theta`` is the total turning of the path: with the default ``q = 16`` that is
+``sec(3 pi / 128) - 1 = 0.27 %`` of the arc length (``6.8e-4`` m per radian of turning for
+``r = 0.25`` m), and exactly zero when the straight line is free. A gap whose width lies between
+``2 r`` and ``2 d`` may be reported closed; worlds should not rely on passages that tight. Obstacles
+are the spec's own polygons (a ``circle`` is its 32-gon), so the optimum is measured on exactly
+what the simulator collides with. Cost: ``O(V^2)`` tangency tests for ``V`` corner nodes (about 80
+per disc obstacle), e.g. ~0.3 s for 50 obstacles.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ __all__ = ["QUAD_SEGS", "OptimalPath", "free_region", "inflation_radius", "optim
 QUAD_SEGS = 16
 """Segments per quarter circle of the inflated corners (default accuracy, see the module doc)."""
 
-_TOL_M = 1e-9  # the free region is grown by this much before the segment tests
+_TOL_M = 1e-9  # an edge may come this much closer than the robot radius to an obstacle
 _CHUNK = 1 << 21  # node pairs examined per vectorised batch
 
 
@@ -121,23 +127,30 @@ def _candidate_pairs(nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray) -> tu
     """Index pairs ``i < j`` whose segment is locally tangent at both ends.
 
     The line through ring vertex ``a`` towards ``b`` must leave both ring neighbours of ``a`` on one
-    side (``cross(b - a, u) * cross(b - a, v) >= 0`` for the unit directions ``u``, ``v`` to them).
-    Nodes with zero ``u``, ``v`` (start and goal) pass trivially. Dense blocks, no per-pair indexing.
+    side: ``cross(b - a, u) * cross(b - a, v) >= 0`` for the unit directions ``u``, ``v`` to them
+    (start and goal have ``u = v = 0`` and always pass); the tolerance only ever admits more pairs.
+    Dense element-wise blocks (no BLAS: its threads thrash when episodes run in parallel).
     """
     n = len(nodes)
-    u, v = _unit(prev - nodes), _unit(nxt - nodes)
+    pu = _unit(prev - nodes)[:, ::-1] * [1.0, -1.0]  # perp(w) = (wy, -wx): cross(d, w) = d . perp(w)
+    pv = _unit(nxt - nodes)[:, ::-1] * [1.0, -1.0]
+    tol = -1e-9 * float(np.ptp(nodes, axis=0).max()) ** 2
     x, y = nodes[:, 0], nodes[:, 1]
     iu, ju = [], []
     rows = max(1, _CHUNK // max(n, 1))
     for i0 in range(0, n, rows):
         i1 = min(n, i0 + rows)
-        dx = x[None, i0:] - x[i0:i1, None]  # columns start at i0: only j > i is needed
+        dx = x[None, i0:] - x[i0:i1, None]  # columns start at i0: only j > i is kept
         dy = y[None, i0:] - y[i0:i1, None]
-        tol = -1e-12 * (dx * dx + dy * dy)
         ok = np.triu(np.ones(dx.shape, dtype=bool), k=1)
         for sl, axis in ((slice(i0, i1), 1), (slice(i0, None), 0)):  # tangency at row, column node
-            ux, uy, vx, vy = (np.expand_dims(w[sl], axis) for w in (*u.T, *v.T))
-            ok &= (dx * uy - dy * ux) * (dx * vy - dy * vx) >= tol
+            ux, uy, vx, vy = (np.expand_dims(w[sl], axis) for w in (*pu.T, *pv.T))
+            cu = dx * ux
+            cu += dy * uy
+            cv = dx * vx
+            cv += dy * vy
+            cu *= cv
+            ok &= cu >= tol
         ii, jj = np.nonzero(ok)
         iu.append(ii + i0)
         ju.append(jj + i0)
