@@ -13,3 +13,8 @@ from ebapf_sim.controllers.registry import (
 
 __all__ = ["ApfController", "ApfParams", "EbapfController", "EbapfParams", "ParamError", "controller_class",
            "controller_names", "make_controller", "make_params", "register"]
+
+from ebapf_sim.controllers.ebapf_plus import EbapfMemController, EbapfPlusController  # noqa: E402
+
+register("ebapf_plus", EbapfPlusController)
+register("ebapf_mem", EbapfMemController)

@@ -1,0 +1,108 @@
+"""ebapf_plus: escapes traps EB-APF cannot, deterministically, with its state exposed in the trace."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ebapf_sim.controllers import ParamError, make_controller, make_params
+from ebapf_sim.controllers.ebapf_plus import EbapfPlusParams
+from ebapf_sim.episode import run_episode
+from ebapf_sim.types import NullRecorder
+
+EXTRA_KEYS = {"mode", "minima", "follow_dir", "stuck_point", "stuck_distance_m", "followed_point", "f_vortex",
+              "f_hold", "f_mem", "follow_budget_m", "followed_m"}
+
+
+@pytest.mark.parametrize("stem", ["u_trap", "staggered_walls"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_escapes_traps_where_ebapf_does_not(world_of, stem, seed):
+    world = world_of(stem)
+    plus = run_episode(world, "ebapf_plus", seed=seed, compute_optimal=False)
+    assert plus.reached_goal, plus.outcome
+    assert plus.collisions == 0
+    base = run_episode(world, "ebapf", seed=seed, max_steps=plus.steps + 500, compute_optimal=False)
+    assert not base.reached_goal
+
+
+def test_deterministic_per_seed(world_of):
+    world = world_of("u_trap")
+    a = run_episode(world, "ebapf_plus", seed=3, compute_optimal=False)
+    b = run_episode(world, "ebapf_plus", seed=3, compute_optimal=False)
+    assert a.steps == b.steps and np.array_equal(a.trajectory, b.trajectory)
+    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
+
+
+def test_alias_is_the_same_controller(world_of):
+    world = world_of("u_trap")
+    a = run_episode(world, "ebapf_plus", seed=2, compute_optimal=False)
+    b = run_episode(world, "ebapf_mem", seed=2, compute_optimal=False)
+    assert b.controller == "ebapf_mem"
+    assert np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_defaults_and_validation():
+    p = make_params("ebapf_plus")
+    assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0
+    assert make_params("ebapf_plus", {"follow_vortex": "3.5"}).follow_vortex == 3.5
+    assert make_params("ebapf_plus", {"border_reverse": "false"}).border_reverse is False
+    bad = [{"follow_vortex": "-1"}, {"follow_vortex": "nan"}, {"mem_radius": "0"}, {"mem_radius_max": "0.5"},
+           {"follow_after": "0"}, {"follow_att_scale": "1.5"}, {"follow_tie": "1"}, {"leave_margin": "-0.1"},
+           {"follow_clearance": "3.0"}, {"goal_rep_radius": "-1"}, {"passage_follow_after": "-1"},
+           {"sigma_deg": "-5"}, {"follow_vortx": "1"}]
+    for kw in bad:
+        with pytest.raises(ParamError):
+            make_params("ebapf_plus", kw)
+
+
+class _Capture(NullRecorder):
+    """Keeps every trace; asks for the field image once, at the first step in follow mode."""
+
+    def __init__(self, ctrl):
+        self.ctrl = ctrl
+        self.traces = []
+        self.follow_image = None
+        self._want = True
+
+    def wants_field(self, step, grid_changed, sources_changed):
+        return self._want and self.ctrl.mode == "follow"
+
+    def log_step(self, rec):
+        self.traces.append(rec.trace)
+        if rec.field is not None:
+            saved, self.ctrl.minima = self.ctrl.minima, []
+            without = self.ctrl.field_image(SimpleNamespace(grid=rec.grid))
+            self.ctrl.minima = saved
+            self.follow_image = (rec.field, without, saved[0])
+            self._want = False
+
+
+def test_trace_exposes_the_documented_state(world_of):
+    ctrl = make_controller("ebapf_plus")
+    cap = _Capture(ctrl)
+    res = run_episode(world_of("u_trap"), ctrl, seed=0, recorder=cap, compute_optimal=False)
+    assert res.reached_goal
+    assert all(set(t.extra) >= EXTRA_KEYS for t in cap.traces)
+    modes = [t.extra["mode"] for t in cap.traces]
+    assert set(modes) == {"descent", "follow"}
+    for t in cap.traces:
+        x = t.extra
+        assert np.allclose(t.f_att + t.f_rep + t.f_src, t.f_total)
+        if not t.sources:  # f_src = paper sources + bumps + hold + vortex
+            assert np.allclose(t.f_src, x["f_vortex"] + x["f_hold"] + x["f_mem"])
+        if x["mode"] == "follow":
+            assert x["follow_dir"] in (-1, 1)
+            assert x["stuck_point"] is not None and math.isfinite(x["stuck_distance_m"])
+            assert np.linalg.norm(x["f_vortex"]) == pytest.approx(ctrl.params.follow_vortex)
+        else:
+            assert x["follow_dir"] == 0 and not np.any(x["f_vortex"]) and not np.any(x["f_hold"])
+    last = cap.traces[-1].extra["minima"]
+    assert last and all(len(m) == 4 and m[2] > 0 and m[3] >= 1 for m in last)
+    # the image shows the remembered minimum's bump (and nothing else changes far from it)
+    img, without, m = cap.follow_image
+    assert img.u.shape == img.fx.shape == without.u.shape and np.all(np.isfinite(img.u))
+    ix, iy = int((m.x - img.x0) / img.cell_m), int((m.y - img.y0) / img.cell_m)
+    diff = img.u.astype(float) - without.u.astype(float)
+    assert diff[iy, ix] > 0.1
+    assert diff[5, 5] == pytest.approx(0.0, abs=1e-5)
