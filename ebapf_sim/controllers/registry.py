@@ -89,3 +89,8 @@ def make_controller(name: str, overrides: Mapping[str, Any] | None = None):
 
 register("apf", ApfController)
 register("ebapf", EbapfController)
+
+from ebapf_sim.controllers.baselines import RandomWalkController, VirtualTargetController  # noqa: E402
+
+register("random_walk", RandomWalkController)
+register("virtual_target", VirtualTargetController)
