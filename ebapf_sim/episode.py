@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ebapf_sim.controllers import ParamError, controller_class, make_params
+from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor
@@ -59,7 +59,7 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
     Keys naming a :class:`SimParams` field go to the simulation, the rest to the controller.
     Raises :class:`ParamError` with a one-line message on an unknown key or a bad value.
     """
-    merged: dict[str, Any] = dict(world.controller) if world is not None else {}
+    merged: dict[str, Any] = _world_table(controller, world) if world is not None else {}
     merged.update(overrides or {})
     sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
     coerced = {}
@@ -78,6 +78,25 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
     except ValueError as exc:
         raise ParamError(str(exc)) from None
     return sim, make_params(controller, merged)
+
+
+def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
+    """The world's ``[controller]`` table, keeping the keys this controller (or the simulation) has.
+
+    A key some other registered controller has is skipped (a world may tune EB-APF and still be run
+    with classical APF); a key no controller has is an error naming the world file.
+    """
+    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)} | set(SIM_KEYS)
+    known = set(own)
+    for name in controller_names():
+        known |= {f.name for f in dataclasses.fields(controller_class(name).Params)}
+    table = {}
+    for key, value in world.controller:
+        if key not in known:
+            raise ParamError(f"{world.source}: controller.{key}: unknown parameter")
+        if key in own:
+            table[key] = value
+    return table
 
 
 @dataclass(slots=True, kw_only=True)

@@ -124,3 +124,20 @@ def test_random_valid_worlds_run_without_nan(data, controller, seed):
     x0, y0, x1, y1 = w.bounds
     assert np.all((r.trajectory[:, 0] > x0) & (r.trajectory[:, 0] < x1))
     assert np.all((r.trajectory[:, 1] > y0) & (r.trajectory[:, 1] < y1))
+
+
+def test_world_controller_table_applies_where_it_can(tmp_path):
+    from ebapf_sim.episode import split_params
+    from ebapf_sim.world import load_world
+
+    f = tmp_path / "w.toml"
+    f.write_text('name = "w"\nbounds = [0, 0, 10, 10]\n[robot]\nstart = [1, 1]\n[goal]\nposition = [9, 9]\n'
+                 '[controller]\nsigma_deg = 12\nkr = 0.7\n')
+    w = load_world(f)
+    _, p = split_params("ebapf", {}, w)
+    assert (p.sigma_deg, p.kr) == (12.0, 0.7)
+    _, p = split_params("apf", {"kr": "0.9"}, w)  # apf has no sigma_deg: skipped; the CLI wins over the file
+    assert p.kr == 0.9
+    f.write_text(f.read_text().replace("sigma_deg", "sigma_dg"))
+    with pytest.raises(ParamError, match=r"w\.toml: controller\.sigma_dg: unknown parameter"):
+        split_params("ebapf", {}, load_world(f))
