@@ -1,0 +1,73 @@
+"""Print the parameter tables of the README from the code (names, defaults, docstring meanings).
+
+    python tools/param_table.py > /tmp/params.md
+
+Meanings come from the ``Attributes:`` sections of the parameter dataclasses' docstrings (a
+subclass inherits its parent's entries), so the README cannot drift from the code silently:
+``tests/test_docs.py`` checks that every parameter is in the README.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+from ebapf_sim.controllers import controller_class, controller_names
+from ebapf_sim.episode import SimParams
+
+
+def meanings(cls: type) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        doc = klass.__dict__.get("__doc__") or ""
+        if "Attributes:" not in doc:
+            continue
+        body = doc.split("Attributes:", 1)[1]
+        name = None
+        for line in body.splitlines():
+            m = re.match(r"^\s{8}(\w+):\s*(.*)$", line)
+            if m:
+                name = m.group(1)
+                out[name] = m.group(2).strip()
+            elif name and line.strip() and re.match(r"^\s{12,}", line):
+                out[name] += " " + line.strip()
+            elif not line.strip():
+                name = None
+    return out
+
+
+def table(cls: type, names: list[str] | None = None) -> str:
+    inst = cls()
+    mean = meanings(cls)
+    rows = ["| parameter | default | meaning |", "|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        if names is not None and f.name not in names:
+            continue
+        text = mean.get(f.name, "").replace("|", "/").replace("``", "`")
+        rows.append(f"| `{f.name}` | `{getattr(inst, f.name)!r}` | {text} |")
+    return "\n".join(rows)
+
+
+def main() -> None:
+    print("#### Simulation (every controller)\n")
+    print(table(SimParams))
+    seen: set[str] = {f.name for f in dataclasses.fields(SimParams)}
+    printed: dict[type, str] = {}
+    for name in controller_names():
+        cls = controller_class(name)
+        if cls.Params in printed:
+            print(f"\n#### `{name}`: the same parameters as `{printed[cls.Params]}`")
+            continue
+        printed[cls.Params] = name
+        fields = [f.name for f in dataclasses.fields(cls.Params)]
+        base = [f for f in fields if f not in seen or name == "apf"]
+        own = [f for f in fields if f in base or f == "max_equilibria"]
+        print(f"\n#### `{name}` ({cls.__doc__.strip().splitlines()[0]})\n")
+        if name != "apf":
+            print("All of `apf`'s parameters, with these added or changed:\n")
+        print(table(cls.Params, own))
+        seen |= set(fields)
+
+
+if __name__ == "__main__":
+    main()

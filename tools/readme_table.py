@@ -1,0 +1,46 @@
+"""Turn bench result files into the README's markdown tables.
+
+    ebapf bench --suite all -c apf,ebapf,random_walk,virtual_target,ebapf_plus --seeds 20 --out results/all.csv
+    python tools/readme_table.py results/all.csv [more.csv ...]
+
+One row per world, one column per controller: success rate over the episodes (with its 95 % Wilson
+interval), the median path length over optimal of the successful episodes, and the share of episodes
+with a contact when it is not zero.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ebapf_sim.bench import read_rows
+from ebapf_sim.stats import summarize
+
+
+def cell(s) -> str:
+    if not s.episodes:
+        return "—"
+    text = f"{s.successes}/{s.episodes} ({100 * s.ci_low:.0f}–{100 * s.ci_high:.0f} %)"
+    if s.median_ratio is not None:
+        text += f" · {s.median_ratio:.2f}×"
+    if s.contact_share:
+        text += f" · contacts {100 * s.contact_share:.0f} %"
+    return text
+
+
+def main(paths: list[str]) -> None:
+    rows = [r for p in paths for r in read_rows(Path(p))]
+    groups = summarize(rows)
+    worlds = list(dict.fromkeys(g.world for g in groups))
+    ctrls = list(dict.fromkeys(g.controller for g in groups))
+    by = {(g.world, g.controller): g for g in groups if g.params == "{}"}
+    print("| world | " + " | ".join(f"`{c}`" for c in ctrls) + " |")
+    print("|---|" + "---|" * len(ctrls))
+    for w in worlds:
+        print(f"| {w} | " + " | ".join(cell(by[(w, c)]) if (w, c) in by else "—" for c in ctrls) + " |")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    main(sys.argv[1:])
