@@ -1,6 +1,7 @@
 """ebapf_plus: escapes traps EB-APF cannot, deterministically, with its state exposed in the trace."""
 
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -10,9 +11,10 @@ from ebapf_sim.controllers import ParamError, make_controller, make_params
 from ebapf_sim.controllers.ebapf_plus import EbapfPlusParams
 from ebapf_sim.episode import run_episode
 from ebapf_sim.types import NullRecorder
+from ebapf_sim.worldgen import generate_world
 
 EXTRA_KEYS = {"mode", "minima", "follow_dir", "stuck_point", "stuck_distance_m", "followed_point", "f_vortex",
-              "f_hold", "f_mem", "follow_budget_m", "followed_m"}
+              "f_hold", "f_mem", "follow_budget_m", "followed_m", "leave_bound_m"}
 
 
 @pytest.mark.parametrize("stem", ["u_trap", "staggered_walls"])
@@ -47,10 +49,13 @@ def test_defaults_and_validation():
     assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0
     assert make_params("ebapf_plus", {"follow_vortex": "3.5"}).follow_vortex == 3.5
     assert make_params("ebapf_plus", {"border_reverse": "false"}).border_reverse is False
+    assert make_params("ebapf_plus", {"leave_memory": "false"}).leave_memory is False
+    assert p.leave_memory is True and p.passage_probe_m == 2.5 and p.endpoint_jump_m > 0
     bad = [{"follow_vortex": "-1"}, {"follow_vortex": "nan"}, {"mem_radius": "0"}, {"mem_radius_max": "0.5"},
            {"follow_after": "0"}, {"follow_att_scale": "1.5"}, {"follow_tie": "1"}, {"leave_margin": "-0.1"},
            {"follow_clearance": "3.0"}, {"goal_rep_radius": "-1"}, {"passage_follow_after": "-1"},
-           {"sigma_deg": "-5"}, {"follow_vortx": "1"}]
+           {"sigma_deg": "-5"}, {"follow_vortx": "1"}, {"endpoint_jump_m": "-1"}, {"endpoint_tie_m": "nan"},
+           {"leave_memory": "maybe"}]
     for kw in bad:
         with pytest.raises(ParamError):
             make_params("ebapf_plus", kw)
@@ -94,6 +99,7 @@ def test_trace_exposes_the_documented_state(world_of):
         if x["mode"] == "follow":
             assert x["follow_dir"] in (-1, 1)
             assert x["stuck_point"] is not None and math.isfinite(x["stuck_distance_m"])
+            assert x["leave_bound_m"] <= x["stuck_distance_m"]
             assert np.linalg.norm(x["f_vortex"]) == pytest.approx(ctrl.params.follow_vortex)
         else:
             assert x["follow_dir"] == 0 and not np.any(x["f_vortex"]) and not np.any(x["f_hold"])
@@ -106,3 +112,30 @@ def test_trace_exposes_the_documented_state(world_of):
     diff = img.u.astype(float) - without.u.astype(float)
     assert diff[iy, ix] > 0.1
     assert diff[5, 5] == pytest.approx(0.0, abs=1e-5)
+
+
+# Generated worlds the earlier version lost: corridor 6 and 24 (a dead-end corner latched as a passage by a
+# 1 m probe: random sources forever), corridor 19 (passing the stuck point on the opposite corridor wall
+# counted as a loop), maze 14 (the side with more free space was the long way round; Tangent Bug's
+# endpoint heuristic picks the short one).
+@pytest.mark.parametrize(("kind", "seed"), [("corridor", 6), ("corridor", 19), ("corridor", 24), ("maze", 14)])
+def test_generated_worlds_the_earlier_version_lost(kind, seed):
+    res = run_episode(generate_world(kind, seed), "ebapf_plus", seed=seed, compute_optimal=False)
+    assert res.reached_goal, res.outcome
+    assert res.collisions == 0
+
+
+def test_leave_memory_makes_the_leave_bound_fall():
+    """A follow from a minimum whose last follow left and led back must do better than that leave."""
+    res = run_episode(generate_world("maze", 14), "ebapf_plus", seed=14, compute_optimal=False)
+    ends = [re.search(r"([0-9.]+) m reachable, leave bound ([0-9.]+) m", e.detail) for e in res.events
+            if e.kind == "follow_end"]
+    assert ends and all(ends)
+    pairs = [(float(m.group(1)), float(m.group(2))) for m in ends]
+    assert all(bound <= reach for reach, bound in pairs)
+    assert any(bound < reach for reach, bound in pairs)  # the remembered leave was the binding bound
+    off = run_episode(generate_world("maze", 14), "ebapf_plus", seed=14, params={"leave_memory": False},
+                      compute_optimal=False)
+    assert all("leave bound" in e.detail for e in off.events if e.kind == "follow_end")
+    assert all(re.search(r"([0-9.]+) m reachable, leave bound \1 m", e.detail)
+               for e in off.events if e.kind == "follow_end")

@@ -9,6 +9,7 @@ median steps. The default ``max_steps`` (4000) and every controller's default pa
     python tools/eval_plus.py                       # everything (several minutes)
     python tools/eval_plus.py --only worlds --seeds 5
     python tools/eval_plus.py --only generated --controllers ebapf_plus --gen-seeds 10
+    python tools/eval_plus.py --controllers ebapf_plus --set leave_memory=false   # an ablation
 """
 
 from __future__ import annotations
@@ -26,15 +27,15 @@ ROOT = Path(__file__).resolve().parent.parent
 KINDS = ("clutter", "u-trap", "corridor", "maze")
 
 
-def _job(job: tuple[str, str, int, str]) -> tuple[str, str, int, bool, float, int, int]:
+def _job(job: tuple[str, str, int, str, tuple]) -> tuple[str, str, int, bool, float, int, int]:
     from ebapf_sim.episode import run_episode
     from ebapf_sim.world import load_world
     from ebapf_sim.worldgen import generate_world
 
-    source, ref, seed, controller = job
+    source, ref, seed, controller, overrides = job
     world = load_world(ref) if source == "file" else generate_world(ref, seed)
     label = Path(ref).stem if source == "file" else f"gen:{ref}"
-    r = run_episode(world, controller, seed=seed)
+    r = run_episode(world, controller, seed=seed, params=dict(overrides) if overrides else None)
     ratio = r.path_length_m / r.optimal_length_m if (r.reached_goal and r.optimal_length_m) else math.inf
     return label, controller, seed, r.reached_goal, ratio, r.collisions, r.steps
 
@@ -51,14 +52,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", choices=("all", "worlds", "generated"), default="all")
     ap.add_argument("--pattern", default="*", help="glob for world files (stem)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
+                    help="ebapf_plus / ebapf_mem parameter override (ablations; repeatable)")
     args = ap.parse_args(argv)
     ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    jobs: list[tuple[str, str, int, str]] = []
+    sets = tuple(tuple(kv.split("=", 1)) for kv in args.overrides)
+    if any(len(kv) != 2 for kv in sets):
+        ap.error("--set: expected NAME=VALUE")
+
+    def ov(c: str) -> tuple:
+        return sets if c in ("ebapf_plus", "ebapf_mem") else ()
+
+    jobs: list[tuple[str, str, int, str, tuple]] = []
     if args.only in ("all", "worlds"):
         for f in sorted((ROOT / "worlds").glob(f"{args.pattern}.toml")):
-            jobs += [("file", str(f), s, c) for c in ctrls for s in range(args.seeds)]
+            jobs += [("file", str(f), s, c, ov(c)) for c in ctrls for s in range(args.seeds)]
     if args.only in ("all", "generated"):
-        jobs += [("gen", k, s, c) for k in KINDS for c in ctrls for s in range(args.gen_seeds)]
+        jobs += [("gen", k, s, c, ov(c)) for k in KINDS for c in ctrls for s in range(args.gen_seeds)]
     t0 = time.perf_counter()
     with get_context("fork").Pool(args.workers) as pool:
         rows = pool.map(_job, jobs, chunksize=1)

@@ -14,8 +14,11 @@ robot straight back to the same minimum. This controller keeps the paper's mecha
 2. **The paper's source first.** An equilibrium at a new place, before ``follow_after`` visits, at a
    *passage* minimum (one where, at some visit, the robot fitted along the line toward the goal: a
    passage held shut by repulsion, probed over ``passage_probe_m``; see ``passage_follow_after``), or
-   right after a follow phase from this minimum led back to it, is handled exactly as in EB-APF: a
-   random source, Gaussian angle around point A.
+   (with ``leave_memory`` off) right after a follow phase from this minimum led back to it, is handled
+   exactly as in EB-APF: a random source, Gaussian angle around point A. The passage probe is
+   ``passage_probe_m`` (2.5 m) long, so that it must reach *through* the gap: a shorter probe also
+   fits in the corner of a dead end and latched such minima as passages, where the robot then
+   cycled on random sources forever.
 3. **Boundary following as a field.** Otherwise (the source did not break it: the trap is larger than
    ``R``) the controller switches to ``follow`` mode. The field then is: obstacle repulsion (unchanged),
    the attraction scaled by ``follow_att_scale``, a conservative *hold* potential that pulls the robot
@@ -27,16 +30,28 @@ robot straight back to the same minimum. This controller keeps the paper's mecha
    (a half-plane test against the last tangent), so the robot does not swap walls in narrow passages.
 4. **A DistBug-like leave condition.** Let ``F`` be how far the robot could go straight toward the goal
    in the known map (clearance ``leave_clearance``, at most ``leave_look_m``). Follow mode ends (back to
-   ``descent``) when ``F >= min(d, leave_free_m)`` and ``d - F`` is below the same quantity at the
-   stuck point by ``leave_margin``: the robot can now reach a point closer to the goal than it could
-   from where it stalled.
-5. **Turning direction.** Chosen at entry: the direction remembered for this minimum if any; otherwise
-   the side with more free space in the current scan, then the side whose tangent points toward the
-   goal, then a draw from the episode generator. It is reversed once when the followed obstacle turns
-   out to be the world border (known from the bounds: an obstacle attached to the border is not got
-   round that way), and that direction is then remembered. A follow phase that exceeds its budget
+   ``descent``) when ``F >= min(d, leave_free_m)`` and ``d - F`` (the *reach*) is below the *leave
+   bound* by ``leave_margin``. The bound is the reach at the stuck point (the robot can now reach a
+   point closer to the goal than it could from where it stalled) and, with ``leave_memory``, also the
+   reach at which the last follow phase from the same minimum left (DistBug's ``d_min`` rule carried
+   across phases: a leave that led back into this basin was no progress, so the next follow from here
+   goes the same way, past that leave point, and leaves only where it does better by ``leave_margin``;
+   the bounds fall monotonically, which breaks leave-and-return cycles on one minimum).
+5. **Turning direction.** Chosen at entry: the direction remembered for this minimum if any (the way
+   that last left from here, or the other way after a failed phase); otherwise Tangent Bug's heuristic:
+   sweep the scan both ways from the ray toward the goal to the end ``O`` of the contour that blocks
+   it (the first beam that hits nothing or whose hit point jumps by more than ``endpoint_jump_m``) and
+   go round the side with the smaller ``|x - O| + |O - goal|`` (if the two differ by more than
+   ``endpoint_tie_m``; 0 turns this off); then the side with more free space in the current scan, then
+   the side whose tangent points toward the goal, then a draw from the episode generator. It is
+   reversed once when the followed obstacle turns out to be the world border (known from the bounds:
+   an obstacle attached to the border is not got round that way), and that direction is then
+   remembered. A follow phase that exceeds its budget
    (``follow_budget_m``, doubled for each further follow from the same minimum) or comes back to the
-   stuck point (``loop_radius``) ends without leaving; the next one from that minimum goes the other way.
+   stuck point (``loop_radius``, along the same wall: the followed cell is also within ``loop_radius`` of
+   the one followed at the stuck point, so passing the stuck point on the opposite wall of a corridor is
+   not a loop) ends without leaving; the next one from that minimum goes the other way (after a loop,
+   with the remembered leave bound forgotten: it was not reachable on this boundary).
 6. **Goal-aware repulsion.** Within ``goal_rep_radius`` of the goal the obstacle repulsion and the bumps
    are multiplied by ``(d/goal_rep_radius)^2`` (exact gradient kept), so a goal close to a wall is
    reachable (Ge & Cui's remedy for "goal non-reachable with obstacles nearby").
@@ -59,6 +74,8 @@ no potential and is not shown).
 * ``f_vortex``, ``f_hold``, ``f_mem``: the parts of ``f_src`` (N, arrays of shape (2,)).
 * ``follow_budget_m``, ``followed_m``: the budget of the current follow phase and the distance
   followed in it so far (0 in descent).
+* ``leave_bound_m``: the leave bound of the current follow phase (m; ``nan`` in descent): it leaves
+  once ``d - F`` is below it by ``leave_margin``.
 """
 
 from __future__ import annotations
@@ -109,19 +126,28 @@ class EbapfPlusParams(EbapfParams):
             stuck point after having been farther than twice it (it went all the way round) (m).
         passage_probe_m: length of the line toward the goal probed at an equilibrium (m): if the robot
             fits along it (known map, ``passage_clearance``), the minimum is point-like (a passage held
-            shut by repulsion) and is left to the paper's random sources, never to following.
+            shut by repulsion) and is left to the paper's random sources, never to following; it must
+            be long enough to reach through a gap (not merely into the corner of a dead end).
         passage_clearance: clearance the robot must keep along the probe to count as fitting (m).
         passage_follow_after: visits of a passage minimum from which follow mode is allowed there too
             (0: never; random sources are what opens a passage, and a follow phase started there
             cannot meet the leave condition, since the stuck point already sees far toward the goal).
         follow_tie: relative difference of free space below which the two turning directions count
             as equally open.
+        endpoint_jump_m: jump between the hit points of adjacent beams that ends the contour blocking
+            the ray toward the goal, for Tangent Bug's choice of the turning direction (m); 0 turns the
+            choice off (free space decides first).
+        endpoint_tie_m: difference of Tangent Bug's heuristic distances (``|x - O| + |O - goal|``) below
+            which the two turning directions count as equally short (m).
         leave_margin: how much closer to the goal than the stuck point the robot must be to leave (m).
         leave_free_m: least free straight run toward the goal needed to leave (m) (or the whole way).
         leave_look_m: how far along the line toward the goal free space is measured (m) (the sensor
             range by default).
         leave_clearance: clearance the robot must keep along that line from known obstacles (m).
         border_reverse: reverse once when the followed obstacle is the world border (bool).
+        leave_memory: remember the reach at which a follow phase left its minimum; a later follow from
+            that minimum goes the same way and must leave below it (bool; off: the next equilibrium there
+            gets a paper source first, as before).
         goal_rep_radius: within this distance of the goal the obstacle repulsion and the minima bumps
             are scaled by ``(d/goal_rep_radius)**2`` (Ge & Cui's remedy for a goal near an obstacle;
             0 turns it off) (m).
@@ -143,15 +169,18 @@ class EbapfPlusParams(EbapfParams):
     follow_side_slack: float = 0.2
     follow_budget_m: float = 60.0
     loop_radius: float = 0.8
-    passage_probe_m: float = 1.0
+    passage_probe_m: float = 2.5
     passage_follow_after: int = 0
     passage_clearance: float = 0.05
     follow_tie: float = 0.15
+    endpoint_jump_m: float = 1.0
+    endpoint_tie_m: float = 0.1
     leave_margin: float = 0.3
     leave_free_m: float = 0.5
     leave_look_m: float = 3.0
     leave_clearance: float = 0.05
     border_reverse: bool = True
+    leave_memory: bool = True
     goal_rep_radius: float = 1.0
     max_equilibria: int = 0
 
@@ -165,7 +194,7 @@ class EbapfPlusParams(EbapfParams):
             if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
                 raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
         nonneg = ("mem_growth", "mem_gain", "mem_fmax", "follow_att_scale", "follow_side_slack", "follow_tie",
-                  "leave_margin", "goal_rep_radius", "passage_clearance")
+                  "leave_margin", "goal_rep_radius", "passage_clearance", "endpoint_jump_m", "endpoint_tie_m")
         for name in nonneg:
             val = getattr(self, name)
             if not (isinstance(val, int | float) and math.isfinite(val) and val >= 0):
@@ -180,8 +209,9 @@ class EbapfPlusParams(EbapfParams):
             raise ValueError("follow_after: must be an integer >= 1")
         if not isinstance(self.passage_follow_after, int) or self.passage_follow_after < 0:
             raise ValueError("passage_follow_after: must be an integer >= 0")
-        if not isinstance(self.border_reverse, bool):
-            raise ValueError("border_reverse: must be a bool")
+        for name in ("border_reverse", "leave_memory"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be a bool")
         if self.follow_clearance >= self.follow_range:
             raise ValueError("follow_clearance: must be < follow_range")
 
@@ -197,6 +227,7 @@ class Minimum:
     next_dir: int = 0
     budget_m: float = 0.0
     paper_next: bool = False  # a follow from here left toward the goal and came back: try a source first
+    leave_reach: float = math.inf  # reach (d - F) where the last follow from here left: the next must beat it
     passage: bool = False  # the robot fitted along the line toward the goal when it stalled here: no bump
 
 
@@ -226,6 +257,8 @@ class EbapfPlusController(EbapfController):
         self.stuck_point: tuple[float, float] | None = None
         self.stuck_distance = math.nan
         self.stuck_reach = math.nan  # goal distance of the farthest free point toward the goal from there
+        self.leave_bound = math.nan  # a leave needs d - F below this (minus leave_margin)
+        self._stuck_followed: np.ndarray | None = None  # the followed cell at the stuck point
         self.followed_point: np.ndarray | None = None
         self._tangent: np.ndarray | None = None
         self._last_pos: tuple[float, float] | None = None
@@ -284,6 +317,10 @@ class EbapfPlusController(EbapfController):
         if minimum is not None and minimum.next_dir:
             return minimum.next_dir, "remembered for this minimum"
         x, y = _xy(obs.position)
+        if self.params.endpoint_jump_m > 0:
+            cost = self._endpoint_costs(obs)
+            if cost is not None and abs(cost[0] - cost[1]) > self.params.endpoint_tie_m:
+                return (1 if cost[0] < cost[1] else -1), "shorter way round the blocking contour"
         t = self._tangent_at(x, y, pt, +1)
         scan = obs.scan
         c = np.cos(scan.angles) * t[0] + np.sin(scan.angles) * t[1]
@@ -297,6 +334,47 @@ class EbapfPlusController(EbapfController):
         if abs(tg) > 0.2:
             return (1 if tg > 0 else -1), "toward the goal"
         return (1 if self.rng.random() < 0.5 else -1), "random draw"
+
+    def _endpoint_costs(self, obs: Observation) -> tuple[float, float] | None:
+        """Tangent Bug's heuristic for each turning direction (+1, -1): ``|x - O| + |O - goal|``.
+
+        ``O`` is the end of the obstacle contour that blocks the ray toward the goal, found by sweeping
+        the scan from that ray, clockwise for ``+1`` (the obstacle then stays on the robot's left) and
+        counter-clockwise for ``-1``, up to the first beam that hits nothing or whose hit point jumps
+        more than ``endpoint_jump_m`` from the previous one. ``None`` when the goal ray is not blocked.
+        """
+        scan = obs.scan
+        n = len(scan.angles)
+        if n < 3:
+            return None
+        x, y = _xy(obs.position)
+        gx, gy = float(self.task.goal[0]), float(self.task.goal[1])
+        phi = math.atan2(gy - y, gx - x)
+        diff = np.angle(np.exp(1j * (scan.angles - phi)))
+        k0 = int(np.argmin(np.abs(diff)))
+        if not scan.hit[k0] or scan.ranges[k0] >= math.hypot(gx - x, gy - y):
+            return None
+        full = abs(float(np.angle(np.exp(1j * (scan.angles[-1] - scan.angles[0]))))) < 2 * math.pi / n * 1.5
+        jump2 = self.params.endpoint_jump_m ** 2
+        costs = []
+        for step in (-1, +1):  # index step -1: clockwise sweep (direction +1); +1: counter-clockwise (-1)
+            k, last, cost = k0, scan.points[k0], math.inf
+            for _ in range(n // 2 if full else n):
+                j = k + step
+                if full:
+                    j %= n
+                elif j < 0 or j >= n:
+                    break
+                pt = scan.points[j]
+                if not scan.hit[j] or float(np.sum((pt - last) ** 2)) > jump2:
+                    cost = math.hypot(float(last[0]) - x, float(last[1]) - y) + \
+                        math.hypot(float(last[0]) - gx, float(last[1]) - gy)
+                    break
+                k, last = j, pt
+            costs.append(cost)
+        if not all(math.isfinite(c) for c in costs):
+            return None
+        return costs[0], costs[1]
 
     def _free_length(self, obs: Observation, length_m: float, clearance_m: float) -> float:
         """Known map: how far (<= ``length_m``) the robot can go straight toward the goal keeping the clearance."""
@@ -358,7 +436,9 @@ class EbapfPlusController(EbapfController):
         self.stuck_distance = self._goal_distance(x, y)
         self.stuck_reach = self.stuck_distance - self._free_length(obs, self.params.leave_look_m,
                                                                    self.params.leave_clearance)
+        self.leave_bound = self.stuck_reach if minimum is None else min(self.stuck_reach, minimum.leave_reach)
         self.followed_point = np.array(pt, dtype=float)
+        self._stuck_followed = self.followed_point.copy()
         self._tangent = self._tangent_at(x, y, pt, direction)
         self._last_pos = (x, y)
         if minimum is not None:
@@ -405,14 +485,21 @@ class EbapfPlusController(EbapfController):
         self._last_pos = (x, y)
         p = self.params
         dg = self._goal_distance(x, y)
-        free = self._free_length(obs, p.leave_look_m, p.leave_clearance) if dg < self.stuck_reach + p.leave_look_m \
+        free = self._free_length(obs, p.leave_look_m, p.leave_clearance) if dg < self.leave_bound + p.leave_look_m \
             else 0.0
-        if free >= min(dg, p.leave_free_m) and dg - free < self.stuck_reach - p.leave_margin:
+        if free >= min(dg, p.leave_free_m) and dg - free < self.leave_bound - p.leave_margin:
             events.append(Event("follow_end", obs.step, (x, y),
                                 f"left the boundary {dg:.2f} m from the goal with {free:.2f} m free toward it "
-                                f"(stuck at {self.stuck_distance:.2f} m, {self.stuck_reach:.2f} m reachable)"))
-            if self._minimum is not None:
-                self._minimum.paper_next = True
+                                f"(stuck at {self.stuck_distance:.2f} m, {self.stuck_reach:.2f} m reachable, "
+                                f"leave bound {self.leave_bound:.2f} m)",
+                                (("reach_m", dg - free),)))
+            m = self._minimum
+            if m is not None:
+                if p.leave_memory:  # if this leads back here, resume this way and do better than here
+                    m.leave_reach = dg - free
+                    m.next_dir = self.follow_dir
+                else:
+                    m.paper_next = True
             self.mode = "descent"
             self._clear_follow()
             self.detector.reset()
@@ -433,9 +520,13 @@ class EbapfPlusController(EbapfController):
         elif self._loop_state == 0 and ds > 2 * p.loop_radius:
             self._loop_state = 1
         elif self._loop_state == 1 and ds <= p.loop_radius:
-            looped = True
+            # back at the stuck point along the same wall (not passing it on the opposite wall of a corridor)
+            sf, fp = self._stuck_followed, self.followed_point
+            looped = sf is None or fp is None or math.hypot(float(fp[0] - sf[0]), float(fp[1] - sf[1])) <= p.loop_radius
         if self.followed_m > self.budget_m or looped:
             why = "came back to the stuck point" if looped else f"followed {self.followed_m:.1f} m"
+            if looped and self._minimum is not None:
+                self._minimum.leave_reach = math.inf  # went all the way round: the remembered bound was unreachable
             events.append(Event("follow_abort", obs.step, (x, y),
                                 f"{why} without meeting the leave condition: back to descent (the next follow "
                                 "from this minimum has twice the budget)"))
@@ -552,6 +643,7 @@ class EbapfPlusController(EbapfController):
             "followed_point": None if self.followed_point is None else _xy(self.followed_point),
             "f_vortex": f_vort, "f_hold": f_hold, "f_mem": f_mem,
             "follow_budget_m": self.budget_m, "followed_m": self.followed_m,
+            "leave_bound_m": self.leave_bound,
         }
         return cmd, dataclasses.replace(trace, extra=extra)
 
