@@ -1,0 +1,386 @@
+"""Rerun recordings: what is in the file, where it lands, and that every exit leaves a valid file."""
+
+import dataclasses
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from ebapf_sim.episode import run_episode
+from ebapf_sim.recording import (
+    ENTITY_PATHS,
+    RecordingPathError,
+    RerunRecorder,
+    SharedRecording,
+    check_record_path,
+    default_record_path,
+    read_component,
+    read_recording,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+ICD = pathlib.Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")
+SHOT = pathlib.Path("/work/shared/tools/rrd_shot.py")
+PER_STEP = ("robot", "path", "scan", "hits", "f_att", "f_rep", "f_src", "f_total", "distance_to_goal", "speed",
+            "force", "clearance", "surface_robot")
+
+
+def static_columns(reader) -> dict[str, dict[str, list]]:
+    """Entity -> component -> value (as a python list) of every static chunk, merged per entity."""
+    out: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream().filter(is_static=True):
+        rb = chunk.to_record_batch()
+        cols = out.setdefault(chunk.entity_path, {})
+        cols.update({name: rb.column(name).to_pylist()[-1] for name in rb.schema.names})
+    return out
+
+
+def rerun_binary() -> str:
+    import rerun_cli
+
+    return str(pathlib.Path(rerun_cli.__file__).parent / "rerun")
+
+
+def verify(path) -> subprocess.CompletedProcess:
+    return subprocess.run([rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+
+
+def without_wall(d):
+    return {k: v for k, v in d.items() if k != "wall_time_s"}
+
+
+class CapturingRecorder(RerunRecorder):
+    """Also keeps the field images it was given, to check what landed in the file."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.fields = {}
+
+    def log_step(self, rec):
+        if rec.field is not None:
+            self.fields[rec.step] = rec.field
+        self.grid = rec.grid  # the episode's grid object: its final state once the episode is over
+        super().log_step(rec)
+
+
+@pytest.fixture(scope="module")
+def wall_gap(tmp_path_factory, request):
+    """paper_wall_gap, EB-APF seed 0, recorded with a small batch (several send_columns batches)."""
+    from ebapf_sim.world import load_world
+
+    world = load_world(ROOT / "worlds" / "paper_wall_gap.toml")
+    path = tmp_path_factory.mktemp("rec") / "wall_gap.rrd"
+    rec = CapturingRecorder(path, batch_steps=97)
+    result = run_episode(world, "ebapf", seed=0, recorder=rec, compute_optimal=False)
+    return world, result, path, rec
+
+
+COMPONENT = {"robot": "Points2D:positions", "path": "LineStrips2D:strips", "scan": "LineStrips2D:strips",
+             "hits": "Points2D:positions", "surface_robot": "Points3D:positions",
+             **{k: "Arrows2D:vectors" for k in ("f_att", "f_rep", "f_src", "f_total")},
+             **{k: "Scalars:scalars" for k in ("distance_to_goal", "speed", "force", "clearance")}}
+
+
+# -- contents -------------------------------------------------------------------------------------
+def test_per_step_entities_have_one_row_per_step(wall_gap):
+    _, result, path, _ = wall_gap
+    n = result.steps
+    assert result.outcome == "reached_goal"
+    for key in PER_STEP:
+        steps, _, _ = read_component(path, "/" + ENTITY_PATHS[key], COMPONENT[key])
+        # the pose, path and distance also get a row for the final pose (the goal), the rest stop at n-1
+        expected = np.arange(n + 1) if key in ("robot", "path", "distance_to_goal", "surface_robot") else np.arange(n)
+        np.testing.assert_array_equal(steps, expected, err_msg=key)
+
+
+def test_static_world_is_recorded(wall_gap):
+    world, _, path, _ = wall_gap
+    reader = RrdReader(str(path))
+    static = static_columns(reader)
+    strips = static["/world/obstacles"]["LineStrips2D:strips"]
+    assert len(strips) == len(world.obstacles)
+    for strip, obstacle in zip(strips, world.obstacles, strict=True):
+        assert strip[0] == strip[-1]  # closed
+        np.testing.assert_allclose(strip[:-1], obstacle.vertices, atol=1e-5)
+    goal = static["/world/goal"]
+    np.testing.assert_allclose(goal["Ellipses2D:half_sizes"][0], [world.goal.tolerance_m] * 2)
+    for top in ("/world", "/map", "/field", "/robot", "/sources"):  # shown y-up in the 2D view
+        assert static[top]["Transform3D:scale"] == [[1.0, -1.0, 1.0]]
+
+
+def test_trajectory_round_trips_exactly_at_float32(tmp_path, world_of):
+    world = world_of("paper_collinear")
+    path = tmp_path / "c.rrd"
+    result = run_episode(world, "ebapf", seed=1, recorder=RerunRecorder(path, batch_steps=7), compute_optimal=False)
+    data = read_recording(path)
+    assert result.outcome == "reached_goal"
+    np.testing.assert_array_equal(data.steps, np.arange(result.steps + 1))
+    assert np.array_equal(data.positions, result.trajectory.astype(np.float32))
+    np.testing.assert_allclose(data.sim_time, data.steps * 0.05, atol=1e-9)
+    goal = np.array(world.goal.position)
+    np.testing.assert_allclose(data.metrics["distance_to_goal"], np.hypot(*(result.trajectory - goal).T), atol=1e-12)
+    assert np.isnan(data.metrics["speed"][-1]) and not np.isnan(data.metrics["speed"][:-1]).any()
+
+
+def test_recorded_and_unrecorded_outcomes_are_identical(wall_gap):
+    world, recorded, _, _ = wall_gap
+    plain = run_episode(world, "ebapf", seed=0, compute_optimal=False)
+    assert without_wall(recorded.as_dict()) == without_wall(plain.as_dict())
+    assert np.array_equal(recorded.trajectory, plain.trajectory)
+
+
+def test_events_and_properties_are_recorded(wall_gap):
+    world, result, path, _ = wall_gap
+    data = read_recording(path)
+    assert [(e["step"], e["kind"]) for e in data.events] == [(e.step, e.kind) for e in result.events]
+    assert data.events[-1]["kind"] == "goal_reached" and data.events[-1]["step"] == result.steps
+    levels = {e["kind"]: e["level"] for e in data.events}
+    assert levels["equilibrium"] == "WARN" and levels["source_injected"] == "INFO"
+    run = data.properties["run"]
+    assert (run["world"], run["controller"], run["seed"]) == (world.name, "ebapf", 0)
+    import ebapf_sim
+
+    assert run["version"] == ebapf_sim.__version__
+    assert data.properties["params"]["R"] == 1.0
+    assert data.properties["result"]["steps"] == result.steps
+    assert data.properties["result"]["outcome"] == "reached_goal"
+
+
+def test_field_image_cells_land_at_their_world_coordinates(wall_gap):
+    _, _, path, rec = wall_gap
+    reader = RrdReader(str(path))
+    static = static_columns(reader)["/field/potential"]
+    [[tx, ty, _]] = static["Transform3D:translation"]
+    [[sx, sy, _]] = static["Transform3D:scale"]
+    steps, _, buffers = read_component(reader, "/field/potential", "DepthImage:buffer")
+    _, _, formats = read_component(reader, "/field/potential", "DepthImage:format")
+    assert list(steps) == sorted(rec.fields)
+    step = int(steps[-1])
+    f = rec.fields[step]
+    [fmt] = formats[-1]
+    h, w = f.u.shape
+    assert (fmt["height"], fmt["width"]) == (h, w)
+    img = np.asarray(buffers[-1], np.uint8).reshape(h, w)
+    expected = np.rint(np.clip(f.u, 0, 30.0) * (255 / 30.0)).astype(np.uint8)
+    np.testing.assert_array_equal(img, expected)
+    # pixel (row iy, col ix) spans [tx + ix*sx, tx + (ix+1)*sx] x [ty + iy*sy, ...]: its centre is the cell's
+    for iy, ix in [(0, 0), (h - 1, w - 1), (37, 151), (h // 2, 3)]:
+        assert tx + (ix + 0.5) * sx == pytest.approx(f.x0 + (ix + 0.5) * f.cell_m)
+        assert ty + (iy + 0.5) * sy == pytest.approx(f.y0 + (iy + 0.5) * f.cell_m)
+
+
+def test_occupancy_is_throttled_and_ends_with_the_final_grid(wall_gap):
+    _, result, path, rec = wall_gap
+    reader = RrdReader(str(path))
+    steps, _, buffers = read_component(reader, "/map/occupancy", "SegmentationImage:buffer")
+    assert steps[0] == 0 and steps[-1] == result.steps - 1
+    gaps = np.diff(steps[:-1])
+    field_steps = set(rec.fields)
+    assert all(gap >= 20 or int(s) in field_steps for gap, s in zip(gaps, steps[1:-1], strict=True))
+    final = np.asarray(buffers[-1], np.uint8).reshape(rec.grid.occ.shape)
+    np.testing.assert_array_equal(final.astype(bool), rec.grid.occ)
+
+
+def test_sources_appear_on_injection_and_are_cleared_when_they_vanish(wall_gap):
+    _, result, path, _ = wall_gap
+    reader = RrdReader(str(path))
+    steps, _, rows = read_component(reader, "/sources", "Points2D:positions")
+    shown = dict(zip(steps.tolist(), rows, strict=True))
+    injected = [e for e in result.events if e.kind == "source_injected"]
+    assert injected
+    for e in injected:
+        assert np.allclose(shown[e.step].reshape(-1, 2)[-1], e.position, atol=1e-5)
+    clear_steps, _, _ = read_component(reader, "/sources", "Clear:is_recursive")
+    vanished_alone = sorted({e.step for e in result.events if e.kind == "source_vanished"}
+                            - {e.step for e in injected})
+    assert vanished_alone and clear_steps.tolist() == vanished_alone
+
+
+def test_wants_field_policy(tmp_path):
+    rec = RerunRecorder(tmp_path / "x.rrd", field_every=20)
+    assert rec.wants_field(0, False, False)
+    rec._last_field_step, rec._grid_dirty = 0, False
+    assert not rec.wants_field(5, False, False)
+    assert not rec.wants_field(6, True, False)  # changed, but too soon
+    assert rec.wants_field(7, False, True)  # sources changed: always
+    assert rec.wants_field(20, False, False)  # the change at 6 is still pending
+    rec._last_field_step, rec._grid_dirty = 20, False
+    assert not rec.wants_field(45, False, False)  # nothing changed
+
+
+# -- files and exits ------------------------------------------------------------------------------
+def test_file_is_valid_and_has_a_blueprint(wall_gap):
+    _, _, path, _ = wall_gap
+    assert verify(path).returncode == 0
+    reader = RrdReader(str(path))
+    assert reader.blueprints()
+    rec = reader.recordings()
+    assert len(rec) == 1 and rec[0].recording_id == "paper-wall-gap_ebapf_seed0"
+
+
+def test_same_episode_gives_the_same_recording(tmp_path, world_of):
+    world = world_of("paper_collinear")
+    paths = [tmp_path / "a.rrd", tmp_path / "b.rrd"]
+    for path in paths:
+        run_episode(world, "ebapf", seed=2, max_steps=300, recorder=RerunRecorder(path, batch_steps=64),
+                    compute_optimal=False)
+    proc = subprocess.run([rerun_binary(), "rrd", "compare", *map(str, paths)], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stdout[-2000:]
+
+
+def test_entity_root_is_validated(tmp_path):
+    with pytest.raises(ValueError, match="entity_root"):
+        RerunRecorder(tmp_path / "x.rrd", entity_root="a b")
+    assert RerunRecorder(tmp_path / "x.rrd", entity_root="/runs/apf/").root == "runs/apf"
+
+
+def test_interrupted_run_leaves_a_valid_readable_file(tmp_path, world_of):
+    path = tmp_path / "int.rrd"
+
+    def stop(step):
+        if step == 50:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_episode(world_of("paper_wall_gap"), "ebapf", seed=0, recorder=RerunRecorder(path), on_step=stop)
+    assert verify(path).returncode == 0, verify(path).stderr
+    data = read_recording(path)
+    np.testing.assert_array_equal(data.steps, np.arange(50))
+    assert data.events[-1]["kind"] == "interrupted"
+    assert data.properties["result"]["outcome"] == "interrupted"
+
+
+def test_sigterm_leaves_a_valid_file(tmp_path):
+    path = tmp_path / "term.rrd"
+    script = textwrap.dedent(f"""
+        import pathlib, sys
+        from ebapf_sim.episode import run_episode
+        from ebapf_sim.recording import RerunRecorder, sigterm_as_interrupt
+        from ebapf_sim.world import load_world
+        w = load_world({str(ROOT / 'worlds' / 'paper_wall_gap.toml')!r})
+        flag = pathlib.Path({str(tmp_path / 'started')!r})
+        def tick(step):
+            if step == 20:
+                flag.touch()
+        with sigterm_as_interrupt():
+            try:
+                run_episode(w, "ebapf", seed=0, max_steps=10**6, params={{"max_equilibria": 0}},
+                            recorder=RerunRecorder({str(path)!r}), on_step=tick)
+            except KeyboardInterrupt:
+                sys.exit(130)
+    """)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    try:
+        deadline = time.time() + 60
+        while not (tmp_path / "started").exists():
+            assert proc.poll() is None and time.time() < deadline, "the episode did not start"
+            time.sleep(0.05)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert verify(path).returncode == 0
+    assert len(read_recording(path).steps) >= 20
+
+
+def test_close_is_idempotent_and_context_manager_closes(tmp_path, world_of):
+    path = tmp_path / "cm.rrd"
+    with RerunRecorder(path) as rec:
+        run_episode(world_of("paper_collinear"), "apf", seed=0, max_steps=30, recorder=rec, compute_optimal=False)
+    rec.close()
+    assert verify(path).returncode == 0
+    with RerunRecorder(tmp_path / "never.rrd"):
+        pass  # never begun: nothing is written, nothing fails
+
+
+def test_shared_recording_holds_each_run_under_its_root(tmp_path, world_of):
+    world = world_of("paper_collinear")
+    path = tmp_path / "cmp.rrd"
+    results = {}
+    with SharedRecording(path, "cmp-seed0") as shared:
+        for name in ("apf", "ebapf"):
+            results[name] = run_episode(world, name, seed=0, max_steps=120, recorder=shared.recorder(name),
+                                        compute_optimal=False)
+    assert verify(path).returncode == 0
+    reader = RrdReader(str(path))
+    assert [r.recording_id for r in reader.recordings()] == ["cmp-seed0"] and reader.blueprints()
+    for name, result in results.items():
+        data = read_recording(path, name)
+        n = len(data.steps)
+        assert n >= result.steps and np.array_equal(data.positions, result.trajectory[:n].astype(np.float32))
+        assert data.properties["run"]["controller"] == name
+    with pytest.raises(ValueError):
+        SharedRecording(tmp_path / "x.rrd", "x").recorder("")
+
+
+def test_check_record_path(tmp_path):
+    assert check_record_path(tmp_path / "ok.rrd") == tmp_path / "ok.rrd"
+    cases = {tmp_path: "is a directory", tmp_path / "missing" / "x.rrd": "does not exist",
+             tmp_path / "x.txt": "must end in .rrd"}
+    (tmp_path / "file").write_text("")
+    cases[tmp_path / "file" / "x.rrd"] = "not a directory"
+    for bad, why in cases.items():
+        with pytest.raises(RecordingPathError, match=why) as info:
+            check_record_path(bad)
+        msg = str(info.value)
+        assert "\n" not in msg and str(bad) in msg
+    assert isinstance(RecordingPathError("x"), ValueError)
+    assert default_record_path("paper-wall-gap", "ebapf", 3) == pathlib.Path("paper-wall-gap_ebapf_seed3.rrd")
+    with pytest.raises(RecordingPathError):
+        RerunRecorder(tmp_path / "missing" / "x.rrd")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_check_record_path_unwritable_directory(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        with pytest.raises(RecordingPathError, match="not writable"):
+            check_record_path(ro / "x.rrd")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_log_step_before_begin_is_an_error(tmp_path):
+    with pytest.raises(RuntimeError):
+        RerunRecorder(tmp_path / "x.rrd").log_step(None)
+
+
+# -- the viewer -----------------------------------------------------------------------------------
+@pytest.mark.viewer
+@pytest.mark.skipif(not ICD.exists(), reason="needs Mesa's lavapipe Vulkan driver (mesa-vulkan-drivers)")
+@pytest.mark.skipif(not SHOT.exists(), reason=f"needs {SHOT}")
+def test_viewer_shows_the_world(wall_gap, tmp_path):
+    image = pytest.importorskip("PIL.Image")
+    _, result, path, _ = wall_gap
+    out = tmp_path / "world.png"
+    proc = subprocess.run([sys.executable, str(SHOT), str(path), str(out), "--step", str(result.steps // 2),
+                           "--view", "World", "--port", "19871", "--min-age", "2"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    pixels = np.asarray(image.open(out).convert("RGB")).reshape(-1, 3)
+    colours = np.unique(pixels, axis=0)
+    background = np.bincount(np.ravel_multi_index(pixels.T, (256, 256, 256))).argmax()
+    assert len(colours) > 200  # the colour-mapped field, obstacles, robot, path
+    assert (np.ravel_multi_index(pixels.T, (256, 256, 256)) != background).mean() > 0.3
+
+
+def test_recording_data_is_frozen(wall_gap):
+    data = read_recording(wall_gap[2])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        data.steps = None
+    json.dumps(data.events)  # plain values
