@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ebapf_sim.controllers import ParamError, controller_names
+from ebapf_sim.signals import sigterm_as_interrupt
 from ebapf_sim.world import WorldError, WorldSpec, load_world
 
 app = typer.Typer(help="Simulate APF and EB-APF navigation in polygonal worlds, record it, benchmark it.",
@@ -65,23 +65,6 @@ def parse_sets(items: list[str] | None) -> dict[str, str]:
             raise BadInput(f"--set {item!r}: expected KEY=VALUE")
         result[key.strip()] = value.strip()
     return result
-
-
-@contextmanager
-def sigterm_as_interrupt():
-    """Turn SIGTERM into KeyboardInterrupt so recordings and result files are finalized."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not in the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def _fmt(v: Any) -> str:

@@ -82,8 +82,6 @@ import contextlib
 import math
 import os
 import re
-import signal
-import threading
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -207,27 +205,6 @@ def default_record_path(world_name: str, controller: str, seed: int) -> Path:
 def default_recording_id(world_name: str, controller: str, seed: int) -> str:
     """The recording id used when none is given: the same episode always gets the same id."""
     return f"{_slug(world_name)}_{_slug(controller)}_seed{seed}"
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Turn SIGTERM into KeyboardInterrupt inside the block, so recordings are finalised.
-
-    The episode loop's ``finally`` then calls ``Recorder.end``, which closes the file and leaves a
-    valid ``.rrd``. Outside the main thread (where handlers cannot be set) this does nothing.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def _raise(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    previous = signal.signal(signal.SIGTERM, _raise)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def entity_path(key: str, root: str = "") -> str:

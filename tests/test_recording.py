@@ -264,7 +264,8 @@ def test_sigterm_leaves_a_valid_file(tmp_path):
     script = textwrap.dedent(f"""
         import pathlib, sys
         from ebapf_sim.episode import run_episode
-        from ebapf_sim.recording import RerunRecorder, sigterm_as_interrupt
+        from ebapf_sim.recording import RerunRecorder
+        from ebapf_sim.signals import sigterm_as_interrupt
         from ebapf_sim.world import load_world
         w = load_world({str(ROOT / 'worlds' / 'paper_wall_gap.toml')!r})
         flag = pathlib.Path({str(tmp_path / 'started')!r})
