@@ -185,42 +185,67 @@ class PotentialField:
 
     # -- the whole image (display only) ---------------------------------------------------------
     def image(self, grid: OccupancyGrid, goal: np.ndarray, sources: tuple[VirtualSource, ...] = ()) -> FieldImage:
-        """Potential and ``-grad U`` at every cell centre (a full distance transform: display only)."""
+        """Potential and ``-grad U`` at every cell centre (a full distance transform: display only).
+
+        The attraction is cached per (grid geometry, goal); obstacle repulsion and sources are only
+        evaluated on the cells within their reach.
+        """
         p = self.p
         c = grid.cell_m
-        xs = grid.x0 + (np.arange(grid.nx) + 0.5) * c
-        ys = grid.y0 + (np.arange(grid.ny) + 0.5) * c
-        X, Y = np.meshgrid(xs, ys)
-        gx, gy = float(goal[0]), float(goal[1])
-        dx, dy = X - gx, Y - gy
+        base = self._attraction_image(grid, goal)
+        u, fx, fy = base[0].copy(), base[1].copy(), base[2].copy()
+        if grid.n_occupied:
+            # cells farther than the reach from the known cells' bounding box feel no repulsion
+            reach = p.rho0 + self.radius
+            m = int(math.ceil(reach / c)) + 1
+            by0, by1, bx0, bx1 = grid.bbox
+            y0, y1, x0, x1 = max(by0 - m, 0), min(by1 + m, grid.ny), max(bx0 - m, 0), min(bx1 + m, grid.nx)
+            dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
+            rows, cols = np.nonzero(dist * c < reach)
+            ox = (cols - ix[rows, cols]) * c
+            oy = (rows - iy[rows, cols]) * c
+            self._add_radial(u, fx, fy, rows + y0, cols + x0, ox, oy, p.kr, p.rho0, p.rho_min)
+        for s in sources:
+            reach = s.influence_m + self.radius
+            i0 = max(int((s.position[0] - reach - grid.x0) / c), 0)
+            i1 = min(int((s.position[0] + reach - grid.x0) / c) + 1, grid.nx)
+            j0 = max(int((s.position[1] - reach - grid.y0) / c), 0)
+            j1 = min(int((s.position[1] + reach - grid.y0) / c) + 1, grid.ny)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            jj, ii = np.mgrid[j0:j1, i0:i1]
+            rows, cols = jj.ravel(), ii.ravel()
+            ox = grid.x0 + (cols + 0.5) * c - s.position[0]
+            oy = grid.y0 + (rows + 0.5) * c - s.position[1]
+            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, p.rho_min)
+            self._add_radial(u, fx, fy, rows, cols, ox, oy, s.gain, s.influence_m, rho_c)
+        return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
+                          x0=grid.x0, y0=grid.y0, cell_m=c)
+
+    def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                    ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
+        """Add a Khatib term around points at offsets ``(ox, oy)`` from the cells ``(rows, cols)``."""
+        dist = np.hypot(ox, oy)
+        ur, du = khatib_array(dist - self.radius, k, rho0, rho_c)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
+        u[rows, cols] += ur
+        fx[rows, cols] += g * ox
+        fy[rows, cols] += g * oy
+
+    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray) -> tuple[np.ndarray, ...]:
+        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, float(goal[0]), float(goal[1]))
+        cached = getattr(self, "_att_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        p = self.p
+        c = grid.cell_m
+        X, Y = np.meshgrid(grid.x0 + (np.arange(grid.nx) + 0.5) * c, grid.y0 + (np.arange(grid.ny) + 0.5) * c)
+        dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
         near = d <= p.d_max
         u = np.where(near, 0.5 * p.ka * d * d, 0.5 * p.ka * p.d_max**2 + p.q * (d - p.d_max))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            scale = np.where(near, p.ka, p.q / np.where(d > 0, d, 1.0))
-        fx = -scale * dx
-        fy = -scale * dy
-        if grid.n_occupied:
-            _, (iy, ix) = ndimage.distance_transform_edt(~grid.occ, return_indices=True)
-            nx_ = grid.x0 + (ix + 0.5) * c
-            ny_ = grid.y0 + (iy + 0.5) * c
-            ox, oy = X - nx_, Y - ny_
-            dist = np.hypot(ox, oy)
-            ur, du = khatib_array(dist - self.radius, p.kr, p.rho0, p.rho_min)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
-            u = u + ur
-            fx = fx + g * ox
-            fy = fy + g * oy
-        for s in sources:
-            sx, sy = X - s.position[0], Y - s.position[1]
-            dist = np.hypot(sx, sy)
-            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, p.rho_min)
-            us, du = khatib_array(dist - self.radius, s.gain, s.influence_m, rho_c)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
-            u = u + us
-            fx = fx + g * sx
-            fy = fy + g * sy
-        return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
-                          x0=grid.x0, y0=grid.y0, cell_m=c)
+        scale = np.where(near, p.ka, p.q / np.where(d > 0, d, 1.0))
+        images = (u, -scale * dx, -scale * dy)
+        self._att_cache = (key, images)
+        return images

@@ -31,6 +31,7 @@ class OccupancyGrid:
         self._pts = np.empty((256, 2))
         self.n_occupied = 0
         self.version = 0
+        self.bbox: tuple[int, int, int, int] | None = None  # (iy0, iy1, ix0, ix1) of occupied cells, exclusive ends
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -68,6 +69,11 @@ class OccupancyGrid:
         self._flat[flat] = True
         iy, ix = np.divmod(flat, self.nx)
         self._append(self.center(ix, iy))
+        lo_y, hi_y, lo_x, hi_x = int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1
+        if self.bbox is not None:
+            lo_y, hi_y = min(lo_y, self.bbox[0]), max(hi_y, self.bbox[1])
+            lo_x, hi_x = min(lo_x, self.bbox[2]), max(hi_x, self.bbox[3])
+        self.bbox = (lo_y, hi_y, lo_x, hi_x)
         self.version += 1
         return int(flat.shape[0])
 

@@ -344,11 +344,13 @@ def test_check_record_path(tmp_path):
         RerunRecorder(tmp_path / "missing" / "x.rrd")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
-def test_check_record_path_unwritable_directory(tmp_path):
+def test_check_record_path_unwritable_directory(tmp_path, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
+    if os.geteuid() == 0:  # root may write anywhere: make the permission check answer as for a user
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode: False if pathlib.Path(p) == ro else real(p, mode))
     try:
         with pytest.raises(RecordingPathError, match="not writable"):
             check_record_path(ro / "x.rrd")

@@ -113,12 +113,14 @@ def patched_classes(timers: Timers):
 
 
 def run_timed(world: WorldSpec, steps: int, controller: str = "ebapf", recorder=None):
-    """Run one episode; return (per-step interval median us, wall s, result)."""
+    """Run one episode; return (per-step interval median us, wall time of the whole call (s), result)."""
     stamps: list[float] = []
+    t0 = time.perf_counter()
     res = episode_mod.run_episode(world, controller, seed=0, max_steps=steps, recorder=recorder,
                                   on_step=lambda _s: stamps.append(time.perf_counter()), compute_optimal=False)
+    wall = time.perf_counter() - t0  # the whole call: recorder start-up and finalisation included
     dts = np.diff(np.asarray(stamps)) * 1e6
-    return float(np.median(dts)) if dts.size else float("nan"), res.wall_time_s, res
+    return float(np.median(dts)) if dts.size else float("nan"), wall, res
 
 
 def breakdown(world: WorldSpec, steps: int) -> dict[str, float]:
