@@ -44,6 +44,10 @@ path                            content                                         
 ``/sources``                    Points2D, the active virtual sources                   on change [2]
 ``/sources/radius``             Ellipses2D, the circle of radius R round each spawn    on change [2]
                                 point (cleared with ``Clear(recursive=True)``)
+``/controller/NAME``            a controller's own state from ``ControlTrace.extra``   on change
+                                ``["viz"]``: circles (Ellipses2D), points (Points2D),
+                                text (TextDocument); e.g. ``ebapf_plus``'s
+                                ``/controller/minima``, ``/controller/followed_point``
 ``/events``                     TextLog (+ a ``kind`` component), one row per Event    on event
 ==============================  =====================================================  =============
 
@@ -133,7 +137,8 @@ METRICS = ("distance_to_goal", "speed", "force", "clearance")
 _METRIC_LABELS = {"distance_to_goal": "distance to goal (m)", "speed": "speed (m/s)", "force": "|F| (N)",
                   "clearance": "clearance (m)"}
 _FORCES = ("f_att", "f_rep", "f_src", "f_total")
-_FLIPPED = ("world", "map", "field", "robot", "sources")
+_C_CONTROLLER = (80, 200, 255, 255)  # controller-specific state (``ControlTrace.extra["viz"]``)
+_FLIPPED = ("world", "map", "field", "robot", "sources", "controller")
 _EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel.ERROR,
                  "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
                  "interrupted": rr.TextLogLevel.WARN}
@@ -281,6 +286,7 @@ class RerunRecorder:
         self._dt = None
         self._goal = (0.0, 0.0)
         self._bounds: tuple[float, ...] | None = None
+        self._viz_last: dict[tuple[str, str], Any] = {}
 
     # -- context manager ------------------------------------------------------------------------
     def __enter__(self) -> RerunRecorder:
@@ -349,6 +355,9 @@ class RerunRecorder:
             self._log_sources(rec.step, rec.time_s, rec.trace.sources)
         for event in rec.trace.events:
             self._log_event(event, rec.time_s)
+        viz = rec.trace.extra.get("viz") if rec.trace.extra else None
+        if viz:
+            self._log_viz(rec.step, rec.time_s, viz)
         assert self._buf is not None
         self._buf.append(rec, self._surface_z(rec.position))
         if self._buf.full:
@@ -498,6 +507,33 @@ class RerunRecorder:
         s.log(self._p("source_radius"), rr.Ellipses2D(
             centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources],
             line_radii=0.015, colors=[_C_SOURCE], draw_order=35))
+
+    def _log_viz(self, step: int, time_s: float, viz: dict[str, Any]) -> None:
+        """Log a controller's own state (``ControlTrace.extra["viz"]``) under ``/controller/NAME``.
+
+        ``viz`` maps ``"circles"`` to ``{name: ((x, y, r), ...)}``, ``"points"`` to
+        ``{name: ((x, y), ...)}`` and ``"text"`` to ``{name: str}``; each entity is logged only when
+        its value changes, and cleared when it becomes empty.
+        """
+        for kind, items in viz.items():
+            for name, value in items.items():
+                key = (kind, name)
+                if self._viz_last.get(key) == value:
+                    continue
+                self._viz_last[key] = value
+                self._at(step, time_s)
+                path = _join(self.root, f"controller/{name}")
+                if not value:
+                    self._stream.log(path, rr.Clear(recursive=False))
+                elif kind == "circles":
+                    arr = np.asarray(value, float).reshape(-1, 3)
+                    self._stream.log(path, rr.Ellipses2D(centers=arr[:, :2], half_sizes=np.repeat(arr[:, 2:3], 2, 1),
+                                                         line_radii=0.02, colors=[_C_CONTROLLER], draw_order=33))
+                elif kind == "points":
+                    self._stream.log(path, rr.Points2D(np.asarray(value, float).reshape(-1, 2), radii=0.1,
+                                                       colors=[_C_CONTROLLER], labels=[name], draw_order=34))
+                elif kind == "text":
+                    self._stream.log(path, rr.TextDocument(str(value)))
 
     def _log_event(self, event: Event, time_s: float) -> None:
         self._logged[event] += 1
@@ -738,7 +774,8 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float]) -> rrb.Bluepr
     contents = []
     for r in roots:
         contents += [_join(r, "world/**"), _join(r, "map/**"), _join(r, "field/potential"),
-                     _join(r, "field/gradient"), _join(r, "robot/**"), _join(r, "sources/**")]
+                     _join(r, "field/gradient"), _join(r, "robot/**"), _join(r, "sources/**"),
+                     _join(r, "controller/**")]
     world = rrb.Spatial2DView(
         name="World", origin="/", contents=contents, background=[25, 25, 25],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin - m, xmax + m], y_range=[-(ymax + m), -(ymin - m)]),

@@ -97,6 +97,9 @@ class ControlTrace:
 
     Forces are the field's components at the robot (N): attractive, obstacle repulsion,
     virtual-source repulsion and their sum (the negative gradient of the total potential).
+    ``extra`` holds controller-specific state; its optional ``"viz"`` entry is drawn by the
+    recorder under ``/controller/NAME``: ``{"circles": {NAME: ((x, y, r), ...)}, "points":
+    {NAME: ((x, y), ...)}, "text": {NAME: str}}`` (logged when a value changes).
     """
 
     f_att: np.ndarray

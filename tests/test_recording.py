@@ -387,3 +387,19 @@ def test_recording_data_is_frozen(wall_gap):
     with pytest.raises(dataclasses.FrozenInstanceError):
         data.steps = None
     json.dumps(data.events)  # plain values
+
+
+def test_controller_state_is_recorded(tmp_path, world_of):
+    """ebapf_plus's remembered minima appear under /controller/minima when the trap is met."""
+    from ebapf_sim.episode import run_episode
+    from ebapf_sim.recording import RerunRecorder, read_component
+
+    path = tmp_path / "plus.rrd"
+    r = run_episode(world_of("u_trap"), "ebapf_plus", seed=0, recorder=RerunRecorder(path), compute_optimal=False)
+    remembered = [e for e in r.events if e.kind in ("minimum_remembered", "minimum_revisited")]
+    assert remembered
+    steps, _, rows = read_component(path, "/controller/minima", "Ellipses2D:centers")
+    assert len(steps) >= 1
+    assert steps[0] == remembered[0].step
+    first = np.asarray(rows[0]).reshape(-1, 2)
+    assert np.allclose(first[0], remembered[0].position, atol=1e-4)

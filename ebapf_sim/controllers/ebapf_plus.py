@@ -63,7 +63,8 @@ repulsion, paper sources, minima bumps and, in follow mode, the hold potential c
 distance transform of the whole known grid (the controller uses the followed side only; the vortex has
 no potential and is not shown).
 
-``ControlTrace.extra`` keys (logged by the recorder under ``/ebapf_plus/...``):
+``ControlTrace.extra`` keys (``viz`` is drawn by the recorder: ``/controller/minima`` (circles of the
+remembered minima), ``/controller/stuck_point``, ``/controller/followed_point``, ``/controller/mode``):
 
 * ``mode``: ``"descent"`` or ``"follow"``.
 * ``minima``: ``((x, y, radius_m, visits), ...)`` the remembered minima.
@@ -644,6 +645,13 @@ class EbapfPlusController(EbapfController):
             "f_vortex": f_vort, "f_hold": f_hold, "f_mem": f_mem,
             "follow_budget_m": self.budget_m, "followed_m": self.followed_m,
             "leave_bound_m": self.leave_bound,
+        }
+        extra["viz"] = {  # drawn by the recorder under /controller/NAME (see ebapf_sim.recording)
+            "circles": {"minima": tuple((m.x, m.y, m.radius) for m in self.minima)},
+            "points": {"stuck_point": () if self.stuck_point is None else (tuple(self.stuck_point),),
+                       "followed_point": () if extra["followed_point"] is None else (extra["followed_point"],)},
+            "text": {"mode": self.mode if self.mode != "follow" else
+                     f"follow ({'counter-clockwise' if self.follow_dir > 0 else 'clockwise'})"},
         }
         return cmd, dataclasses.replace(trace, extra=extra)
 
