@@ -1,0 +1,28 @@
+"""The README documents what the code does: every parameter, and the test command CI runs."""
+
+import dataclasses
+import re
+
+from ebapf_sim.controllers import controller_class, controller_names
+from ebapf_sim.episode import SimParams
+from tests.conftest import ROOT
+
+README = (ROOT / "README.md").read_text()
+
+
+def test_every_parameter_is_documented_with_its_default():
+    classes = [SimParams] + [controller_class(n).Params for n in controller_names()]
+    for cls in classes:
+        inst = cls()
+        for f in dataclasses.fields(cls):
+            row = f"| `{f.name}` | `{getattr(inst, f.name)!r}` |"
+            assert row in README, f"README lacks the row for {cls.__name__}.{f.name} (run tools/param_table.py)"
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text()
+    block = README.split("## Quick start", 1)[1].split("```", 2)[1]
+    commands = [line for line in block.splitlines() if line.strip() and not line.startswith("#")]
+    test_cmd = next(c for c in commands if "pytest" in c)
+    assert test_cmd.strip() in ci
+    assert re.search(r"ebapf run worlds/paper_wall_gap\.toml", block)
