@@ -153,6 +153,7 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
     if max_steps is not None:
         sim_p = dataclasses.replace(sim_p, max_steps=int(max_steps))
     rec = recorder if recorder is not None else NullRecorder()
+    recording = type(rec) is not NullRecorder  # skip building step records nobody reads
     sensor_ss, ctrl_ss = np.random.SeedSequence(seed).spawn(2)
     noise_rng = np.random.default_rng(sensor_ss)
     ctrl_rng = np.random.default_rng(ctrl_ss)
@@ -171,6 +172,7 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
     rec.begin(world, {"controller": ctrl.name, "seed": seed, "params": all_params})
 
     heading = math.radians(robot.heading_deg)
+    turns_with_motion = world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed in the world
     traj = np.empty((sim_p.max_steps + 1, 2))
     events: list[Event] = []
     tol = world.goal.tolerance_m
@@ -198,7 +200,7 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
                                     f"gave up: max_steps = {sim_p.max_steps} reached"))
                 break
             speed = math.hypot(vel[0], vel[1])
-            if speed > 0.05:
+            if turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
                 heading = math.atan2(vel[1], vel[0])
             scan = sensor.scan(pos, heading, noise_rng)
             new_cells = grid.integrate(scan)
@@ -215,12 +217,13 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
                 step_events.append(Event("contact", step, (float(pos[0]), float(pos[1])),
                                          f"contact #{contacts_seen} with an obstacle"))
             events.extend(step_events)
-            wants = rec.wants_field(step, new_cells > 0, trace.sources_changed)
-            fimg = ctrl.field_image(obs) if wants else None
-            rec.log_step(StepRecord(step=step, time_s=step * sim_p.dt, position=pos, velocity=vel, scan=scan,
-                                    command=cmd, trace=dataclasses.replace(trace, events=tuple(step_events)),
-                                    distance_to_goal_m=dist, true_clearance_m=clear, contacts=sim.contacts,
-                                    grid=grid, grid_changed=new_cells > 0, field=fimg))
+            if recording:
+                wants = rec.wants_field(step, new_cells > 0, trace.sources_changed)
+                fimg = ctrl.field_image(obs) if wants else None
+                rec.log_step(StepRecord(step=step, time_s=step * sim_p.dt, position=pos, velocity=vel, scan=scan,
+                                        command=cmd, trace=dataclasses.replace(trace, events=tuple(step_events)),
+                                        distance_to_goal_m=dist, true_clearance_m=clear, contacts=sim.contacts,
+                                        grid=grid, grid_changed=new_cells > 0, field=fimg))
             new_pos = sim.position
             path += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
             pos = new_pos

@@ -22,11 +22,12 @@ def wrap_deg(theta_deg: float | np.ndarray) -> float | np.ndarray:
 
 
 class EdgeIndex:
-    """Static segments bucketed on a coarse grid so a ray scan only looks at nearby edges.
+    """Static segments bucketed on a grid so a ray scan only looks at nearby edges.
 
-    Each bucket (side ``bucket_m``) lists every edge whose bounding box comes within ``reach_m``
-    of the bucket, so a scan of range ``reach_m`` from any point in the bucket needs no other edge.
-    The per-scan cost therefore depends on the local obstacle density, not on the world's size.
+    Each bucket (side ``bucket_m`` = ``reach_m / 4``) lists every edge whose bounding box comes
+    within ``reach_m`` of the bucket, so a scan of range ``reach_m`` from any point in the bucket
+    needs no other edge. The per-scan cost therefore depends on the local obstacle density, not on
+    the world's size.
 
     Args:
         edges: ``(E, 2, 2)`` segments ``[[ax, ay], [bx, by]]``.
@@ -38,53 +39,58 @@ class EdgeIndex:
         edges = np.asarray(edges, dtype=np.float64).reshape(-1, 2, 2)
         self.a = np.ascontiguousarray(edges[:, 0, :])
         self.d = np.ascontiguousarray(edges[:, 1, :] - edges[:, 0, :])
-        lo = edges.min(axis=1)
-        hi = edges.max(axis=1)
         self.reach_m = float(reach_m)
-        self.bucket_m = max(self.reach_m / 2.0, 1e-3)
+        self.bucket_m = max(self.reach_m / 4.0, 1e-3)
         self.x0, self.y0 = float(bounds[0]), float(bounds[1])
-        nx = max(1, math.ceil((bounds[2] - bounds[0]) / self.bucket_m))
-        ny = max(1, math.ceil((bounds[3] - bounds[1]) / self.bucket_m))
-        self.nx, self.ny = nx, ny
-        self._buckets: list[np.ndarray] = []
-        for j in range(ny):
-            by0 = self.y0 + j * self.bucket_m - self.reach_m
-            by1 = self.y0 + (j + 1) * self.bucket_m + self.reach_m
-            rows = (hi[:, 1] >= by0) & (lo[:, 1] <= by1)
-            for i in range(nx):
-                bx0 = self.x0 + i * self.bucket_m - self.reach_m
-                bx1 = self.x0 + (i + 1) * self.bucket_m + self.reach_m
-                sel = rows & (hi[:, 0] >= bx0) & (lo[:, 0] <= bx1)
-                idx = np.flatnonzero(sel)
-                self._buckets.append(idx)
-        # per-bucket contiguous copies: the hot loop then does no fancy indexing
-        self._bucket_a = [self.a[idx] for idx in self._buckets]
-        self._bucket_d = [self.d[idx] for idx in self._buckets]
-        self._bucket_box = [np.concatenate([lo[idx], hi[idx]], axis=1) for idx in self._buckets]
+        self.nx = max(1, math.ceil((bounds[2] - bounds[0]) / self.bucket_m))
+        self.ny = max(1, math.ceil((bounds[3] - bounds[1]) / self.bucket_m))
+        # the bucket range each edge's bounding box (grown by the reach) overlaps, as (edge, bucket) pairs
+        inv = 1.0 / self.bucket_m
+        lo = np.floor((edges.min(axis=1) - self.reach_m - [self.x0, self.y0]) * inv).astype(np.int64)
+        hi = np.floor((edges.max(axis=1) + self.reach_m - [self.x0, self.y0]) * inv).astype(np.int64)
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, [self.nx - 1, self.ny - 1])
+        spans = np.maximum(hi - lo + 1, 0)
+        counts = spans[:, 0] * spans[:, 1]
+        edge = np.repeat(np.arange(edges.shape[0]), counts)
+        local = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+        width = np.repeat(np.maximum(spans[:, 0], 1), counts)
+        bx = np.repeat(lo[:, 0], counts) + local % width
+        by = np.repeat(lo[:, 1], counts) + local // width
+        bucket = by * self.nx + bx
+        order = np.lexsort((edge, bucket))
+        edge, bucket = edge[order].astype(np.int32), bucket[order]
+        cuts = np.searchsorted(bucket, np.arange(self.nx * self.ny + 1))
+        self._edges = edge
+        self._cuts = cuts
 
-    def candidates(self, x: float, y: float, reach_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Edge starts and direction vectors that a ray of length ``reach_m`` from ``(x, y)`` may hit.
-
-        The bucket's list is narrowed to edges whose bounding box meets the square of half-side
-        ``reach_m`` around the point.
-        """
+    def bucket_edges(self, x: float, y: float) -> np.ndarray:
+        """Indices of the edges a ray of length ``reach_m`` from ``(x, y)`` may hit."""
         i = min(max(int((x - self.x0) / self.bucket_m), 0), self.nx - 1)
         j = min(max(int((y - self.y0) / self.bucket_m), 0), self.ny - 1)
         k = j * self.nx + i
-        r = self.reach_m if reach_m is None else reach_m
-        box = self._bucket_box[k]
-        keep = (box[:, 2] >= x - r) & (box[:, 0] <= x + r) & (box[:, 3] >= y - r) & (box[:, 1] <= y + r)
-        return self._bucket_a[k][keep], self._bucket_d[k][keep]
+        return self._edges[self._cuts[k]:self._cuts[k + 1]]
 
-    def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    def candidates(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
+        """Edge starts and direction vectors that a ray of length ``reach_m`` from ``(x, y)`` may hit."""
+        idx = self.bucket_edges(x, y)
+        return self.a[idx], self.d[idx]
+
+    def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float,
+             angles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays from ``origin`` along unit ``dirs`` (N, 2).
+
+        With ``angles`` (the rays' directions in radians, ascending within ``[-pi, pi)``) only the
+        (ray, edge) pairs where the ray lies in the edge's angular interval are intersected.
 
         Returns:
             ``(ranges, hit)``: distance to the first edge along each ray (``max_range`` on a miss)
             and a boolean hit mask.
         """
-        a, d = self.candidates(float(origin[0]), float(origin[1]), max_range)
-        return cast_rays(origin, dirs, a, d, max_range)
+        a, d = self.candidates(float(origin[0]), float(origin[1]))
+        if angles is None:
+            return cast_rays(origin, dirs, a, d, max_range)
+        return cast_rays_sorted(origin, dirs, angles, a, d, max_range)
 
 
 def cast_rays(origin: np.ndarray, dirs: np.ndarray, a: np.ndarray, d: np.ndarray,
@@ -114,6 +120,55 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, a: np.ndarray, d: np.ndarray
     miss = ~((t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0))
     t[miss] = np.inf
     ranges = t.min(axis=1)
+    hit = np.isfinite(ranges)
+    ranges[~hit] = max_range
+    return ranges, hit
+
+
+_TWO_PI = 2.0 * math.pi
+_ANGLE_EPS = 1e-9  # widen each edge's angular interval: the exact s-in-[0, 1] test decides at endpoints
+
+
+def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a: np.ndarray, d: np.ndarray,
+                     max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cast_rays` for rays sorted by angle: only pairs whose angles can meet are intersected.
+
+    Each edge seen from the origin spans an angular interval shorter than pi; the rays inside it
+    are found by binary search over ``angles`` (ascending, in ``[-pi, pi)``), so the work grows with
+    the number of (edge, ray) pairs that can actually meet rather than with rays x edges.
+    """
+    n = dirs.shape[0]
+    if a.shape[0] == 0:
+        return np.full(n, max_range), np.zeros(n, dtype=bool)
+    w = a - origin
+    b = w + d
+    ta = np.arctan2(w[:, 1], w[:, 0])
+    tb = np.arctan2(b[:, 1], b[:, 0])
+    lo = np.minimum(ta, tb)
+    hi = np.maximum(ta, tb)
+    wrap = hi - lo > math.pi  # the interval crosses the +-pi cut: it is [hi, lo + 2 pi]
+    lo, hi = np.where(wrap, hi, lo), np.where(wrap, lo + _TWO_PI, hi)
+    ext = np.concatenate([angles, angles + _TWO_PI])
+    k0 = np.searchsorted(ext, lo - _ANGLE_EPS, "left")
+    k1 = np.searchsorted(ext, hi + _ANGLE_EPS, "right")
+    counts = k1 - k0
+    total = int(counts.sum())
+    if total == 0:
+        return np.full(n, max_range), np.zeros(n, dtype=bool)
+    edge = np.repeat(np.arange(a.shape[0]), counts)
+    start = np.repeat(k0 - (np.cumsum(counts) - counts), counts)
+    ray = (np.arange(total) + start) % n
+    u = dirs[ray]
+    we = w[edge]
+    de = d[edge]
+    denom = u[:, 0] * de[:, 1] - u[:, 1] * de[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / denom
+        t = (we[:, 0] * de[:, 1] - we[:, 1] * de[:, 0]) * inv
+        s = (we[:, 0] * u[:, 1] - we[:, 1] * u[:, 0]) * inv
+    ok = (t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0)
+    ranges = np.full(n, np.inf)
+    np.minimum.at(ranges, ray[ok], t[ok])
     hit = np.isfinite(ranges)
     ranges[~hit] = max_range
     return ranges, hit

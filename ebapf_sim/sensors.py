@@ -65,21 +65,36 @@ class RangeSensor:
         self.fov_deg = float(fov_deg)
         self.noise_std_m = float(noise_std_m)
         self.rel_angles = beam_angles(rays, fov_deg)
-        self._full_circle = fov_deg >= 360.0
-        self._dirs0 = np.column_stack([np.cos(self.rel_angles), np.sin(self.rel_angles)])
+        self._beam_cache: tuple | None = None
         self.index = EdgeIndex(edges, reach_m=self.range_m, bounds=bounds)
 
     def scan(self, origin: np.ndarray, heading_rad: float, rng: np.random.Generator | None = None) -> Scan:
         """Cast all beams from ``origin`` with the sensor pointing at ``heading_rad``."""
-        if self._full_circle and heading_rad == 0.0:
-            angles = self.rel_angles
-            dirs = self._dirs0
+        angles, dirs, order, sorted_angles = self._beams(heading_rad)
+        if order is None:
+            ranges, hit = self.index.cast(origin, dirs, self.range_m, sorted_angles)
         else:
-            angles = self.rel_angles + heading_rad
-            dirs = np.column_stack([np.cos(angles), np.sin(angles)])
-        ranges, hit = self.index.cast(origin, dirs, self.range_m)
+            r_s, h_s = self.index.cast(origin, dirs[order], self.range_m, sorted_angles)
+            ranges, hit = np.empty_like(r_s), np.empty_like(h_s)
+            ranges[order], hit[order] = r_s, h_s
         if self.noise_std_m > 0.0 and rng is not None:
             noisy = ranges + rng.normal(0.0, self.noise_std_m, ranges.shape[0])
             ranges = np.where(hit, np.clip(noisy, 0.0, self.range_m), ranges)
         points = origin + dirs * ranges[:, None]
         return Scan(origin=origin, angles=angles, ranges=ranges, hit=hit, points=points)
+
+    def _beams(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """World-frame beam angles and directions for a heading, and their ascending order (cached)."""
+        cached = self._beam_cache
+        if cached is not None and cached[0] == heading_rad:
+            return cached[1]
+        angles = self.rel_angles + heading_rad
+        dirs = np.column_stack([np.cos(angles), np.sin(angles)])
+        wrapped = (angles + math.pi) % (2.0 * math.pi) - math.pi
+        order = np.argsort(wrapped, kind="stable")
+        if np.array_equal(order, np.arange(order.shape[0])):
+            beams = (angles, dirs, None, wrapped)
+        else:
+            beams = (angles, dirs, order, wrapped[order])
+        self._beam_cache = (heading_rad, beams)
+        return beams

@@ -95,3 +95,35 @@ def test_noise_is_seeded_and_has_the_right_spread():
     err = a - clean
     assert abs(err.mean()) < 0.01
     assert 0.04 < err.std() < 0.06
+
+
+def test_sorted_kernel_equals_all_pairs_kernel():
+    from ebapf_sim.geometry import cast_rays, cast_rays_sorted
+
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        a = rng.uniform(-3, 3, size=(40, 2))
+        d = rng.uniform(-1.5, 1.5, size=(40, 2))
+        n = int(rng.integers(1, 90))
+        ang = np.sort(rng.uniform(-math.pi, math.pi, n))
+        dirs = np.column_stack([np.cos(ang), np.sin(ang)])
+        r1, h1 = cast_rays(np.zeros(2), dirs, a, d, 2.5)
+        r2, h2 = cast_rays_sorted(np.zeros(2), dirs, ang, a, d, 2.5)
+        np.testing.assert_array_equal(h1, h2)
+        np.testing.assert_allclose(r1, r2, atol=1e-12)
+
+
+def test_edge_index_buckets_hold_every_reachable_edge(world_of):
+    from ebapf_sim.geometry import EdgeIndex
+
+    w = world_of("cluttered")
+    edges = w.edges()
+    idx = EdgeIndex(edges, reach_m=3.0, bounds=w.bounds)
+    rng = np.random.default_rng(2)
+    a, b = edges[:, 0], edges[:, 1]
+    for p in rng.uniform([0, 0], [20, 20.1], size=(200, 2)):
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+        dist = np.hypot(*(a + t[:, None] * ab - p).T)
+        must = set(np.flatnonzero(dist <= 3.0).tolist())
+        assert must <= set(idx.bucket_edges(*p).tolist())

@@ -2,6 +2,7 @@
 
     ebapf bench --suite all -c apf,ebapf,random_walk,virtual_target,ebapf_plus --seeds 20 --out results/all.csv
     python tools/readme_table.py results/all.csv [more.csv ...]
+    python tools/readme_table.py --by-kind results/generated.csv     # generated worlds, one line per kind
 
 One row per world, one column per controller: success rate over the episodes (with its 95 % Wilson
 interval), the median path length over optimal of the successful episodes, and the share of episodes
@@ -10,6 +11,7 @@ with a contact when it is not zero.
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -28,8 +30,10 @@ def cell(s) -> str:
     return text
 
 
-def main(paths: list[str]) -> None:
+def main(paths: list[str], *, by_kind: bool = False) -> None:
     rows = [r for p in paths for r in read_rows(Path(p))]
+    if by_kind:  # gen-maze-7 -> gen-maze: one line per generated kind
+        rows = [{**r, "world": re.sub(r"-\d+$", "", r["world"])} for r in rows]
     groups = summarize(rows)
     worlds = list(dict.fromkeys(g.world for g in groups))
     ctrls = list(dict.fromkeys(g.controller for g in groups))
@@ -41,6 +45,7 @@ def main(paths: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
+    args = [a for a in sys.argv[1:] if a != "--by-kind"]
+    if not args:
         sys.exit(__doc__)
-    main(sys.argv[1:])
+    main(args, by_kind="--by-kind" in sys.argv)
