@@ -267,7 +267,7 @@ def test_sigterm_leaves_a_valid_file(tmp_path):
         from ebapf_sim.recording import RerunRecorder
         from ebapf_sim.signals import sigterm_as_interrupt
         from ebapf_sim.world import load_world
-        w = load_world({str(ROOT / 'worlds' / 'paper_wall_gap.toml')!r})
+        w = load_world({str(ROOT / 'worlds' / 'u_trap.toml')!r})  # ebapf never leaves it
         flag = pathlib.Path({str(tmp_path / 'started')!r})
         def tick(step):
             if step == 20:
