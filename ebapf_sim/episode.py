@@ -16,6 +16,7 @@ from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor
 from ebapf_sim.types import Controller, Event, NullRecorder, Observation, Recorder, StepRecord, TaskInfo
+from ebapf_sim.validate import require_positive
 from ebapf_sim.world import WorldSpec
 
 RESULT_FIELDS = ("world", "controller", "seed", "reached_goal", "outcome", "steps", "sim_time_s", "path_length_m",
@@ -40,10 +41,7 @@ class SimParams:
     max_steps: int = 4000
 
     def __post_init__(self) -> None:
-        for name in ("dt", "cell"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a finite number > 0 (got {v!r})")
+        require_positive(self, ("dt", "cell"))
         for name in ("substeps", "max_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be an integer >= 1")

@@ -29,6 +29,7 @@ from scipy import ndimage
 
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import FieldImage, VirtualSource
+from ebapf_sim.validate import require_positive
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -43,10 +44,7 @@ class FieldParams:
     rho_min: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("ka", "q", "d_max", "kr", "rho0", "rho_min"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a finite number > 0 (got {v!r})")
+        require_positive(self, ("ka", "q", "d_max", "kr", "rho0", "rho_min"))
         if self.rho_min >= self.rho0:
             raise ValueError("rho_min: must be < rho0")
 

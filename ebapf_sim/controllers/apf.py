@@ -10,6 +10,7 @@ import numpy as np
 from ebapf_sim.controllers.equilibrium import EquilibriumDetector
 from ebapf_sim.field import FieldParams, FieldSample, PotentialField
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, VirtualSource
+from ebapf_sim.validate import require_positive
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -47,10 +48,7 @@ class ApfParams:
 
     def __post_init__(self) -> None:
         self.field_params()  # validates the field part
-        for name in ("v", "f_sat", "kv", "eq_window_s", "eq_progress_m"):
-            val = getattr(self, name)
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
+        require_positive(self, ("v", "f_sat", "kv", "eq_window_s", "eq_progress_m"))
         if self.max_equilibria < 0:
             raise ValueError("max_equilibria: must be >= 0")
 

@@ -26,15 +26,9 @@ from ebapf_sim.controllers.apf import ApfController, ApfParams, _xy
 from ebapf_sim.field import FieldSample
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import Event, Observation, TaskInfo
+from ebapf_sim.validate import require_positive
 
 VT_SIDES = ("free", "random")
-
-
-def _require_positive(params: object, names: tuple[str, ...]) -> None:
-    for name in names:
-        val = getattr(params, name)
-        if not (math.isfinite(val) and val > 0):
-            raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
 
 
 def _steps(seconds: float, dt_s: float) -> int:
@@ -61,7 +55,7 @@ class RandomWalkParams(ApfParams):
 
     def __post_init__(self) -> None:
         ApfParams.__post_init__(self)
-        _require_positive(self, ("walk_s", "walk_turn_s", "walk_force"))
+        require_positive(self, ("walk_s", "walk_turn_s", "walk_force"))
 
 
 class RandomWalkController(ApfController):
@@ -139,7 +133,7 @@ class VirtualTargetParams(ApfParams):
 
     def __post_init__(self) -> None:
         ApfParams.__post_init__(self)
-        _require_positive(self, ("vt_offset_m", "vt_timeout_s", "vt_reach_m"))
+        require_positive(self, ("vt_offset_m", "vt_timeout_s", "vt_reach_m"))
         if self.vt_side not in VT_SIDES:
             raise ValueError(f"vt_side: must be one of {', '.join(VT_SIDES)} (got {self.vt_side!r})")
 

@@ -11,6 +11,7 @@ from ebapf_sim.controllers.apf import ApfController, ApfParams, _xy
 from ebapf_sim.controllers.sources import VANISH_RULES, draw_source_angle, has_vanished, point_a_angle
 from ebapf_sim.field import FieldSample, PotentialField
 from ebapf_sim.types import Event, Observation, TaskInfo, VirtualSource
+from ebapf_sim.validate import require_nonnegative, require_positive
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -39,12 +40,8 @@ class EbapfParams(ApfParams):
 
     def __post_init__(self) -> None:
         ApfParams.__post_init__(self)
-        for name in ("R", "source_kr", "source_rho0", "source_fmax"):
-            val = getattr(self, name)
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
-        if not (math.isfinite(self.sigma_deg) and self.sigma_deg >= 0):
-            raise ValueError("sigma_deg: must be a finite number >= 0")
+        require_positive(self, ("R", "source_kr", "source_rho0", "source_fmax"))
+        require_nonnegative(self, ("sigma_deg",))
         if self.vanish not in VANISH_RULES:
             raise ValueError(f"vanish: must be one of {', '.join(VANISH_RULES)} (got {self.vanish!r})")
 
