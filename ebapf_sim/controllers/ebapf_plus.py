@@ -87,6 +87,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from ebapf_sim.controllers.apf import _xy
 from ebapf_sim.controllers.ebapf import EbapfController, EbapfParams
@@ -140,6 +142,13 @@ class EbapfPlusParams(EbapfParams):
             choice off (free space decides first).
         endpoint_tie_m: difference of Tangent Bug's heuristic distances (``|x - O| + |O - goal|``) below
             which the two turning directions count as equally short (m).
+        wavefront_cell_m: cell of the optimistic wavefront used to choose the turning direction (m): a
+            shortest path to the goal on the known map, unknown space counted free, obstacles grown by
+            the robot radius; the side toward which it leaves the stuck point is the side followed.
+            0 turns it off (Tangent Bug's endpoint choice decides first).
+        wavefront_look_m: how far along that path (m) its direction from the stuck point is taken.
+        wavefront_tie: |cosine| between that direction and the wall tangent below which the wavefront
+            does not decide (the path leaves straight away from the wall).
         leave_margin: how much closer to the goal than the stuck point the robot must be to leave (m).
         leave_free_m: least free straight run toward the goal needed to leave (m) (or the whole way).
         leave_look_m: how far along the line toward the goal free space is measured (m) (the sensor
@@ -176,6 +185,9 @@ class EbapfPlusParams(EbapfParams):
     follow_tie: float = 0.15
     endpoint_jump_m: float = 1.0
     endpoint_tie_m: float = 0.1
+    wavefront_cell_m: float = 0.2
+    wavefront_look_m: float = 1.5
+    wavefront_tie: float = 0.3
     leave_margin: float = 0.3
     leave_free_m: float = 0.5
     leave_look_m: float = 3.0
@@ -195,7 +207,8 @@ class EbapfPlusParams(EbapfParams):
             if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
                 raise ValueError(f"{name}: must be a finite number > 0 (got {val!r})")
         nonneg = ("mem_growth", "mem_gain", "mem_fmax", "follow_att_scale", "follow_side_slack", "follow_tie",
-                  "leave_margin", "goal_rep_radius", "passage_clearance", "endpoint_jump_m", "endpoint_tie_m")
+                  "leave_margin", "goal_rep_radius", "passage_clearance", "endpoint_jump_m", "endpoint_tie_m",
+                  "wavefront_cell_m", "wavefront_look_m", "wavefront_tie")
         for name in nonneg:
             val = getattr(self, name)
             if not (isinstance(val, int | float) and math.isfinite(val) and val >= 0):
@@ -206,6 +219,8 @@ class EbapfPlusParams(EbapfParams):
             raise ValueError("follow_att_scale: must be in [0, 1]")
         if self.follow_tie >= 1:
             raise ValueError("follow_tie: must be in [0, 1)")
+        if self.wavefront_tie >= 1:
+            raise ValueError("wavefront_tie: must be in [0, 1)")
         if not isinstance(self.follow_after, int) or self.follow_after < 1:
             raise ValueError("follow_after: must be an integer >= 1")
         if not isinstance(self.passage_follow_after, int) or self.passage_follow_after < 0:
@@ -318,6 +333,13 @@ class EbapfPlusController(EbapfController):
         if minimum is not None and minimum.next_dir:
             return minimum.next_dir, "remembered for this minimum"
         x, y = _xy(obs.position)
+        if self.params.wavefront_cell_m > 0:
+            v = self._wavefront_heading(obs)
+            if v is not None:
+                t = self._tangent_at(x, y, pt, +1)
+                cos = float(v[0] * t[0] + v[1] * t[1])
+                if abs(cos) > self.params.wavefront_tie:
+                    return (1 if cos > 0 else -1), "the way the optimistic shortest path leaves"
         if self.params.endpoint_jump_m > 0:
             cost = self._endpoint_costs(obs)
             if cost is not None and abs(cost[0] - cost[1]) > self.params.endpoint_tie_m:
@@ -335,6 +357,69 @@ class EbapfPlusController(EbapfController):
         if abs(tg) > 0.2:
             return (1 if tg > 0 else -1), "toward the goal"
         return (1 if self.rng.random() < 0.5 else -1), "random draw"
+
+    def _wavefront_heading(self, obs: Observation) -> np.ndarray | None:
+        """Unit direction in which the optimistic shortest path to the goal leaves the robot (or None).
+
+        Dijkstra (8-neighbour) from the goal on a ``wavefront_cell_m`` grid over the known map: a cell is
+        blocked when a known obstacle cell lies within the robot radius of its centre (plus half a
+        cell); unknown space counts as free. The path from the robot is walked ``wavefront_look_m``
+        along its predecessors and the direction to that point returned.
+        """
+        p = self.params
+        grid = obs.grid
+        x, y = _xy(obs.position)
+        gx, gy = float(self.task.goal[0]), float(self.task.goal[1])
+        xmin, ymin, xmax, ymax = self.task.bounds
+        c = p.wavefront_cell_m
+        nx, ny = max(1, math.ceil((xmax - xmin) / c - 1e-9)), max(1, math.ceil((ymax - ymin) / c - 1e-9))
+        blocked = np.zeros((ny, nx), dtype=bool)
+        if grid.n_occupied:
+            free_fine = ~grid.occ
+            dist = ndimage.distance_transform_edt(free_fine) * grid.cell_m  # to the nearest known cell centre
+            xs = xmin + (np.arange(nx) + 0.5) * c
+            ys = ymin + (np.arange(ny) + 0.5) * c
+            ix = np.clip(((xs - grid.x0) / grid.cell_m).astype(int), 0, grid.nx - 1)
+            iy = np.clip(((ys - grid.y0) / grid.cell_m).astype(int), 0, grid.ny - 1)
+            blocked = dist[np.ix_(iy, ix)] < self.task.robot_radius_m + 0.5 * grid.cell_m
+
+        def cell(px: float, py: float) -> tuple[int, int]:
+            return (min(ny - 1, max(0, int((py - ymin) / c))), min(nx - 1, max(0, int((px - xmin) / c))))
+        g_cell, r_cell = cell(gx, gy), cell(x, y)
+        blocked[g_cell] = False
+        blocked[r_cell] = False
+        free = ~blocked
+        idx = -np.ones((ny, nx), dtype=np.int64)
+        n = int(free.sum())
+        idx[free] = np.arange(n)
+        rows, cols, wts = [], [], []
+        for dy, dx, w in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2))):
+            ia = idx[0:ny - dy, max(0, -dx):nx - max(0, dx)]
+            ib = idx[dy:ny, max(0, dx):nx + min(0, dx)]
+            ok = (ia >= 0) & (ib >= 0)
+            rows.append(ia[ok])
+            cols.append(ib[ok])
+            wts.append(np.full(int(ok.sum()), w * c))
+        graph = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+        dist_g, pred = dijkstra(graph, directed=False, indices=int(idx[g_cell]), return_predecessors=True)
+        k = int(idx[r_cell])
+        if not math.isfinite(float(dist_g[k])):
+            return None
+        cy, cx = np.nonzero(free)
+        walked = 0.0
+        px, py = x, y
+        while walked < p.wavefront_look_m:
+            j = int(pred[k])
+            if j < 0:
+                break
+            qx, qy = xmin + (cx[j] + 0.5) * c, ymin + (cy[j] + 0.5) * c
+            walked = math.hypot(qx - x, qy - y)
+            px, py, k = qx, qy, j
+        vx, vy = px - x, py - y
+        nv = math.hypot(vx, vy)
+        if nv < 0.5 * c:
+            return None
+        return np.array([vx / nv, vy / nv])
 
     def _endpoint_costs(self, obs: Observation) -> tuple[float, float] | None:
         """Tangent Bug's heuristic for each turning direction (+1, -1): ``|x - O| + |O - goal|``.
@@ -512,8 +597,10 @@ class EbapfPlusController(EbapfController):
             self._tangent = self._tangent_at(x, y, self.followed_point, self.follow_dir)
             if p.border_reverse and not self._border_reversed and self._on_border(self.followed_point):
                 self._border_reversed = True
-                self._reverse(obs, "the followed obstacle is the world border", events)
-                self._tangent = self._tangent_at(x, y, self.followed_point, self.follow_dir)
+                v = self._wavefront_heading(obs) if p.wavefront_cell_m > 0 else None
+                if v is None or float(v[0] * self._tangent[0] + v[1] * self._tangent[1]) <= p.wavefront_tie:
+                    self._reverse(obs, "the followed obstacle is the world border", events)
+                    self._tangent = self._tangent_at(x, y, self.followed_point, self.follow_dir)
         ds = math.hypot(x - self.stuck_point[0], y - self.stuck_point[1])
         looped = False
         if self._loop_state <= 0 and ds <= p.loop_radius:
