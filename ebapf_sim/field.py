@@ -31,6 +31,8 @@ from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import FieldImage, VirtualSource
 from ebapf_sim.validate import require_positive
 
+IMAGE_SIDE = 128  # display images are subsampled to at most about this many pixels a side
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FieldParams:
@@ -182,15 +184,22 @@ class PotentialField:
         return self.sample(x, y, grid, goal, sources).u
 
     # -- the whole image (display only) ---------------------------------------------------------
-    def image(self, grid: OccupancyGrid, goal: np.ndarray, sources: tuple[VirtualSource, ...] = ()) -> FieldImage:
-        """Potential and ``-grad U`` at every cell centre (a full distance transform: display only).
+    def image(self, grid: OccupancyGrid, goal: np.ndarray, sources: tuple[VirtualSource, ...] = (), *,
+              max_side: int | None = None) -> FieldImage:
+        """Potential and ``-grad U`` sampled on the grid, for display (a distance transform: never per step).
 
+        The samples are the cell centres, or with ``max_side`` those of every ``stride``-th cell,
+        ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
+        0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
         The attraction is cached per (grid geometry, goal); obstacle repulsion and sources are only
-        evaluated on the cells within their reach.
+        evaluated within reach.
         """
         p = self.p
         c = grid.cell_m
-        base = self._attraction_image(grid, goal)
+        st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
+        rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
+        cols_f = np.arange(0, grid.nx, st)
+        base = self._attraction_image(grid, goal, rows_f, cols_f)
         u, fx, fy = base[0].copy(), base[1].copy(), base[2].copy()
         if grid.n_occupied:
             # cells farther than the reach from the known cells' bounding box feel no repulsion
@@ -199,26 +208,31 @@ class PotentialField:
             by0, by1, bx0, bx1 = grid.bbox
             y0, y1, x0, x1 = max(by0 - m, 0), min(by1 + m, grid.ny), max(bx0 - m, 0), min(bx1 + m, grid.nx)
             dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
-            rows, cols = np.nonzero(dist * c < reach)
-            ox = (cols - ix[rows, cols]) * c
-            oy = (rows - iy[rows, cols]) * c
-            self._add_radial(u, fx, fy, rows + y0, cols + x0, ox, oy, p.kr, p.rho0, p.rho_min)
+            ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
+            rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
+            sel = np.ix_(ry, rx)
+            rr, cc = np.nonzero(dist[sel] * c < reach)
+            fr, fc = ry[rr], rx[cc]  # crop-relative fine indices of the samples within reach
+            ox = (fc - ix[fr, fc]) * c
+            oy = (fr - iy[fr, fc]) * c
+            self._add_radial(u, fx, fy, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0, p.rho_min)
         for s in sources:
             reach = s.influence_m + self.radius
-            i0 = max(int((s.position[0] - reach - grid.x0) / c), 0)
-            i1 = min(int((s.position[0] + reach - grid.x0) / c) + 1, grid.nx)
-            j0 = max(int((s.position[1] - reach - grid.y0) / c), 0)
-            j1 = min(int((s.position[1] + reach - grid.y0) / c) + 1, grid.ny)
-            if i0 >= i1 or j0 >= j1:
+            k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
+            k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, cols_f.shape[0])
+            r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
+            r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, rows_f.shape[0])
+            if k0 >= k1 or r0 >= r1:
                 continue
-            jj, ii = np.mgrid[j0:j1, i0:i1]
-            rows, cols = jj.ravel(), ii.ravel()
-            ox = grid.x0 + (cols + 0.5) * c - s.position[0]
-            oy = grid.y0 + (rows + 0.5) * c - s.position[1]
+            rr, kk = np.mgrid[r0:r1, k0:k1]
+            rr, kk = rr.ravel(), kk.ravel()
+            ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
+            oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
             rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, p.rho_min)
-            self._add_radial(u, fx, fy, rows, cols, ox, oy, s.gain, s.influence_m, rho_c)
+            self._add_radial(u, fx, fy, rr, kk, ox, oy, s.gain, s.influence_m, rho_c)
+        half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
-                          x0=grid.x0, y0=grid.y0, cell_m=c)
+                          x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
 
     def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                     ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
@@ -231,14 +245,16 @@ class PotentialField:
         fx[rows, cols] += g * ox
         fy[rows, cols] += g * oy
 
-    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray) -> tuple[np.ndarray, ...]:
-        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, float(goal[0]), float(goal[1]))
+    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray, rows_f: np.ndarray,
+                          cols_f: np.ndarray) -> tuple[np.ndarray, ...]:
+        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, rows_f.shape[0], cols_f.shape[0],
+               float(goal[0]), float(goal[1]))
         cached = getattr(self, "_att_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
         p = self.p
         c = grid.cell_m
-        X, Y = np.meshgrid(grid.x0 + (np.arange(grid.nx) + 0.5) * c, grid.y0 + (np.arange(grid.ny) + 0.5) * c)
+        X, Y = np.meshgrid(grid.x0 + (cols_f + 0.5) * c, grid.y0 + (rows_f + 0.5) * c)
         dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
         near = d <= p.d_max

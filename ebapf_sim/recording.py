@@ -287,6 +287,7 @@ class RerunRecorder:
         self._goal = (0.0, 0.0)
         self._bounds: tuple[float, ...] | None = None
         self._viz_last: dict[tuple[str, str], Any] = {}
+        self._occ_frame: tuple | None = None
 
     # -- context manager ------------------------------------------------------------------------
     def __enter__(self) -> RerunRecorder:
@@ -461,10 +462,18 @@ class RerunRecorder:
         t = rr.Transform3D(translation=[x0, y0, 0.0], scale=[cell, cell, 1.0])
         s = self._stream
         s.log(self._p("potential"), t, static=True)
-        s.log(self._p("occupancy"), t, rr.AnnotationContext([(0, "free", (0, 0, 0, 0)),
-                                                             (1, "occupied", _C_OCCUPIED)]), static=True)
         s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
         return g
+
+    def _occupancy_frame(self, grid: Any) -> None:
+        """Log the occupancy image's transform and colours once (the map's cells, not the field's pixels)."""
+        key = (grid.occ.shape, grid.x0, grid.y0, grid.cell_m)
+        if self._occ_frame == key:
+            return
+        self._occ_frame = key
+        t = rr.Transform3D(translation=[grid.x0, grid.y0, 0.0], scale=[grid.cell_m, grid.cell_m, 1.0])
+        self._stream.log(self._p("occupancy"), t, rr.AnnotationContext([(0, "free", (0, 0, 0, 0)),
+                                                                        (1, "occupied", _C_OCCUPIED)]), static=True)
 
     def _log_field(self, step: int, time_s: float, f: FieldImage) -> None:
         self._last_field_step = step
@@ -491,7 +500,7 @@ class RerunRecorder:
         self._occ_version = grid.version
         self._last_occ_step = step
         self._at(step, time_s)
-        self._geometry_for(grid.occ.shape, grid.x0, grid.y0, grid.cell_m)
+        self._occupancy_frame(grid)
         # a copy: rerun may read the array later, on another thread, and the grid keeps changing
         self._stream.log(self._p("occupancy"), rr.SegmentationImage(grid.occ.astype(np.uint8), draw_order=-10))
 

@@ -116,10 +116,12 @@ class ControlTrace:
 
 @dataclass(frozen=True, slots=True)
 class FieldImage:
-    """The total potential and its negative gradient sampled at cell centres.
+    """The total potential and its negative gradient sampled on a regular grid of points.
 
-    ``u[iy, ix]`` is the potential at world point ``(x0 + (ix + 0.5) * cell, y0 + (iy + 0.5) * cell)``;
-    ``fx``/``fy`` are the components of ``-grad U`` there (the very force the controller would use).
+    ``u[iy, ix]`` is the potential at world point ``(x0 + (ix + 0.5) * cell, y0 + (iy + 0.5) * cell)``
+    (the centre of pixel ``(iy, ix)``; ``cell_m`` may be a multiple of the map's cell when the image is
+    subsampled for display); ``fx``/``fy`` are the components of ``-grad U`` there (the very force the
+    controller would use at that point).
     """
 
     u: np.ndarray

@@ -143,3 +143,25 @@ def test_params_validated():
         FieldParams(rho_min=2.0)
     with pytest.raises(ValueError, match="kr"):
         FieldParams(kr=-1.0)
+
+
+def test_subsampled_image_pixels_are_exact_samples():
+    g = OccupancyGrid((0.0, 0.0, 25.0, 20.0), 0.1)  # 250 x 200 cells -> every 2nd cell
+    rng = np.random.default_rng(8)
+    g.mark_points(rng.uniform(3.0, 20.0, size=(40, 2)))
+    src = VirtualSource(ident=0, position=(6.0, 7.0), spawn_point=(6.0, 6.0), radius_m=1.0, gain=4.0,
+                        influence_m=2.5, born_step=0)
+    f = field(source_fmax=4.0)
+    img = f.image(g, GOAL, (src,), max_side=128)
+    assert img.u.shape == (100, 125)
+    assert img.cell_m == pytest.approx(0.2)
+    c = g.occupied_centers
+    for r, k in rng.integers(0, 100, size=(300, 2)):
+        x, y = img.x0 + (k + 0.5) * img.cell_m, img.y0 + (r + 0.5) * img.cell_m
+        np.testing.assert_allclose([x, y], g.center(2 * k, 2 * r), atol=1e-12)  # a fine cell's centre
+        d = np.sort(np.hypot(c[:, 0] - x, c[:, 1] - y))
+        if d[1] - d[0] < 1e-6 or d[0] < 1e-6:  # a tie, or on an occupied cell's centre: no direction
+            continue
+        s = f.sample(x, y, g, GOAL, (src,))
+        assert img.u[r, k] == pytest.approx(s.u, rel=1e-5, abs=1e-5)
+        np.testing.assert_allclose([img.fx[r, k], img.fy[r, k]], s.f_total, rtol=1e-4, atol=1e-4)

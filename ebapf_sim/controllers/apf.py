@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ebapf_sim.controllers.equilibrium import EquilibriumDetector
-from ebapf_sim.field import FieldParams, FieldSample, PotentialField
+from ebapf_sim.field import IMAGE_SIDE, FieldParams, FieldSample, PotentialField
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, VirtualSource
 from ebapf_sim.validate import require_positive
 
@@ -133,7 +133,7 @@ class ApfController:
         return np.array([k * (fx * scale - obs.velocity[0]), k * (fy * scale - obs.velocity[1])])
 
     def field_image(self, obs: Observation) -> FieldImage:
-        return self.field.image(obs.grid, self.task.goal, self.active_sources())
+        return self.field.image(obs.grid, self.task.goal, self.active_sources(), max_side=IMAGE_SIDE)
 
 
 def _xy(p: np.ndarray) -> tuple[float, float]:
