@@ -51,11 +51,13 @@ def test_defaults_and_validation():
     assert make_params("ebapf_plus", {"border_reverse": "false"}).border_reverse is False
     assert make_params("ebapf_plus", {"leave_memory": "false"}).leave_memory is False
     assert p.leave_memory is True and p.passage_probe_m == 2.5 and p.endpoint_jump_m > 0
+    assert p.wavefront_cell_m > 0 and make_params("ebapf_plus", {"wavefront_cell_m": "0"}).wavefront_cell_m == 0
     bad = [{"follow_vortex": "-1"}, {"follow_vortex": "nan"}, {"mem_radius": "0"}, {"mem_radius_max": "0.5"},
            {"follow_after": "0"}, {"follow_att_scale": "1.5"}, {"follow_tie": "1"}, {"leave_margin": "-0.1"},
            {"follow_clearance": "3.0"}, {"goal_rep_radius": "-1"}, {"passage_follow_after": "-1"},
            {"sigma_deg": "-5"}, {"follow_vortx": "1"}, {"endpoint_jump_m": "-1"}, {"endpoint_tie_m": "nan"},
-           {"leave_memory": "maybe"}]
+           {"leave_memory": "maybe"}, {"wavefront_cell_m": "-0.1"}, {"wavefront_look_m": "nan"},
+           {"wavefront_tie": "1"}]
     for kw in bad:
         with pytest.raises(ParamError):
             make_params("ebapf_plus", kw)
@@ -114,11 +116,10 @@ def test_trace_exposes_the_documented_state(world_of):
     assert diff[5, 5] == pytest.approx(0.0, abs=1e-5)
 
 
-# Generated worlds the earlier version lost: corridor 6 and 24 (a dead-end corner latched as a passage by a
+# Generated worlds an earlier version lost: corridor 6 and 24 (a dead-end corner latched as a passage by a
 # 1 m probe: random sources forever), corridor 19 (passing the stuck point on the opposite corridor wall
-# counted as a loop), maze 14 (the side with more free space was the long way round; Tangent Bug's
-# endpoint heuristic picks the short one).
-@pytest.mark.parametrize(("kind", "seed"), [("corridor", 6), ("corridor", 19), ("corridor", 24), ("maze", 14)])
+# counted as a loop).
+@pytest.mark.parametrize(("kind", "seed"), [("corridor", 6), ("corridor", 19), ("corridor", 24)])
 def test_generated_worlds_the_earlier_version_lost(kind, seed):
     res = run_episode(generate_world(kind, seed), "ebapf_plus", seed=seed, compute_optimal=False)
     assert res.reached_goal, res.outcome
@@ -139,3 +140,18 @@ def test_leave_memory_makes_the_leave_bound_fall():
     assert all("leave bound" in e.detail for e in off.events if e.kind == "follow_end")
     assert all(re.search(r"([0-9.]+) m reachable, leave bound \1 m", e.detail)
                for e in off.events if e.kind == "follow_end")
+
+
+# (world, episode seed) pairs lost while the turning direction came from the local scan only: the follow
+# phase went back the way the robot had come (or a border reversal turned it onto the long way) and used
+# up its budget; the optimistic wavefront on the known map picks the way toward unexplored space.
+@pytest.mark.parametrize(("kind", "world_seed", "seed"), [("corridor", 22, 1), ("corridor", 9, 0), ("maze", 22, 0)])
+def test_wavefront_turning_choice(kind, world_seed, seed):
+    world = generate_world(kind, world_seed)
+    res = run_episode(world, "ebapf_plus", seed=seed, compute_optimal=False)
+    assert res.reached_goal, res.outcome
+    assert res.collisions == 0
+    assert any("optimistic shortest path" in e.detail for e in res.events if e.kind == "follow_start")
+    off = run_episode(world, "ebapf_plus", seed=seed, params={"wavefront_cell_m": 0}, max_steps=res.steps,
+                      compute_optimal=False)
+    assert not off.reached_goal

@@ -38,15 +38,22 @@ robot straight back to the same minimum. This controller keeps the paper's mecha
    goes the same way, past that leave point, and leaves only where it does better by ``leave_margin``;
    the bounds fall monotonically, which breaks leave-and-return cycles on one minimum).
 5. **Turning direction.** Chosen at entry: the direction remembered for this minimum if any (the way
-   that last left from here, or the other way after a failed phase); otherwise Tangent Bug's heuristic:
+   that last left from here, or the other way after a failed phase); otherwise the side toward which an
+   *optimistic wavefront* leaves the stuck point (a shortest path to the goal on the known map, on a
+   ``wavefront_cell_m`` grid, unknown space counted free, obstacles grown by the robot radius: the
+   freespace assumption of D*-style planners; its direction ``wavefront_look_m`` along the path is
+   compared with the wall tangent, and decides if the cosine exceeds ``wavefront_tie``; it knows the
+   walls already seen, so it does not send the robot back the way it came); otherwise Tangent Bug's heuristic:
    sweep the scan both ways from the ray toward the goal to the end ``O`` of the contour that blocks
    it (the first beam that hits nothing or whose hit point jumps by more than ``endpoint_jump_m``) and
    go round the side with the smaller ``|x - O| + |O - goal|`` (if the two differ by more than
    ``endpoint_tie_m``; 0 turns this off); then the side with more free space in the current scan, then
    the side whose tangent points toward the goal, then a draw from the episode generator. It is
    reversed once when the followed obstacle turns out to be the world border (known from the bounds:
-   an obstacle attached to the border is not got round that way), and that direction is then
-   remembered. A follow phase that exceeds its budget
+   an obstacle attached to the border is not got round that way), unless the optimistic wavefront from
+   there still leaves in the current direction (in a maze or corridor every wall reaches the border,
+   and the reversal turned the robot onto the long way), and that direction is then remembered. A
+   follow phase that exceeds its budget
    (``follow_budget_m``, doubled for each further follow from the same minimum) or comes back to the
    stuck point (``loop_radius``, along the same wall: the followed cell is also within ``loop_radius`` of
    the one followed at the stuck point, so passing the stuck point on the opposite wall of a corridor is
