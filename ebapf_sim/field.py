@@ -96,7 +96,7 @@ def saturation_clearance(k: float, rho0: float, fmax: float, rho_min: float) -> 
     return hi
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class FieldSample:
     """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle."""
 

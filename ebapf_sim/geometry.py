@@ -77,7 +77,7 @@ class EdgeIndex:
         return self.a[idx], self.d[idx]
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float,
-             angles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+             angles: np.ndarray | None = None, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays from ``origin`` along unit ``dirs`` (N, 2).
 
         With ``angles`` (the rays' directions in radians, ascending within ``[-pi, pi)``) only the
@@ -90,7 +90,7 @@ class EdgeIndex:
         a, d = self.candidates(float(origin[0]), float(origin[1]))
         if angles is None:
             return cast_rays(origin, dirs, a, d, max_range)
-        return cast_rays_sorted(origin, dirs, angles, a, d, max_range)
+        return cast_rays_sorted(origin, dirs, angles, a, d, max_range, ext)
 
 
 def cast_rays(origin: np.ndarray, dirs: np.ndarray, a: np.ndarray, d: np.ndarray,
@@ -130,12 +130,13 @@ _ANGLE_EPS = 1e-9  # widen each edge's angular interval: the exact s-in-[0, 1] t
 
 
 def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a: np.ndarray, d: np.ndarray,
-                     max_range: float) -> tuple[np.ndarray, np.ndarray]:
+                     max_range: float, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`cast_rays` for rays sorted by angle: only pairs whose angles can meet are intersected.
 
     Each edge seen from the origin spans an angular interval shorter than pi; the rays inside it
     are found by binary search over ``angles`` (ascending, in ``[-pi, pi)``), so the work grows with
-    the number of (edge, ray) pairs that can actually meet rather than with rays x edges.
+    the number of (edge, ray) pairs that can actually meet rather than with rays x edges. ``ext`` may
+    pass ``angles`` followed by ``angles + 2 pi`` precomputed.
     """
     n = dirs.shape[0]
     if a.shape[0] == 0:
@@ -148,7 +149,8 @@ def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a
     hi = np.maximum(ta, tb)
     wrap = hi - lo > math.pi  # the interval crosses the +-pi cut: it is [hi, lo + 2 pi]
     lo, hi = np.where(wrap, hi, lo), np.where(wrap, lo + _TWO_PI, hi)
-    ext = np.concatenate([angles, angles + _TWO_PI])
+    if ext is None:
+        ext = np.concatenate([angles, angles + _TWO_PI])
     k0 = np.searchsorted(ext, lo - _ANGLE_EPS, "left")
     k1 = np.searchsorted(ext, hi + _ANGLE_EPS, "right")
     counts = k1 - k0

@@ -4,8 +4,8 @@ Static obstacles are chains of zero-radius segments along each polygon's boundar
 polygons behave exactly as drawn; pymunk's ``Poly`` would take their convex hull), plus the four
 border walls. The robot is a dynamic disc with infinite moment (it does not spin), no gravity, no
 damping. One control step is ``substeps`` fixed pymunk steps; the controller's force is applied on
-every substep and the velocity is clamped to the robot's ``max_speed`` so that it moves less than
-its radius per substep and can never tunnel through a wall.
+every substep and the velocity is clamped to the robot's ``max_speed`` after each substep, so that
+it moves far less than its radius per substep and can never tunnel through a wall.
 """
 
 from __future__ import annotations
@@ -48,16 +48,7 @@ class Simulation:
         self.space.add(*shapes)
         self.body = pymunk.Body(r.mass_kg, math.inf)
         self.body.position = (float(r.start[0]), float(r.start[1]))
-        vmax = r.max_speed_mps
-
-        def clamp_velocity(body: pymunk.Body, gravity, damping, dt) -> None:
-            pymunk.Body.update_velocity(body, gravity, damping, dt)
-            v = body.velocity
-            s = v.length
-            if s > vmax:
-                body.velocity = v * (vmax / s)
-
-        self.body.velocity_func = clamp_velocity
+        self._vmax = r.max_speed_mps
         self.shape = pymunk.Circle(self.body, r.radius_m)
         self.shape.friction = 0.0
         self.shape.elasticity = 0.0
@@ -95,10 +86,13 @@ class Simulation:
         n = math.hypot(fx, fy)
         if n > self._max_f:
             fx, fy = fx * self._max_f / n, fy * self._max_f / n
-        body, space, h = self.body, self.space, self.h
+        body, space, h, vmax = self.body, self.space, self.h, self._vmax
         for _ in range(self.substeps):
             body.force = (fx, fy)
             space.step(h)
+            v = body.velocity
+            if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
+                body.velocity = v * (vmax / v.length)
 
     @property
     def touching(self) -> bool:

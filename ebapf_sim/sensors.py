@@ -27,7 +27,7 @@ def beam_angles(rays: int, fov_deg: float) -> np.ndarray:
     return np.linspace(-fov / 2.0, fov / 2.0, rays)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class Scan:
     """One sweep of the range sensor.
 
@@ -70,11 +70,11 @@ class RangeSensor:
 
     def scan(self, origin: np.ndarray, heading_rad: float, rng: np.random.Generator | None = None) -> Scan:
         """Cast all beams from ``origin`` with the sensor pointing at ``heading_rad``."""
-        angles, dirs, order, sorted_angles = self._beams(heading_rad)
+        angles, dirs, order, sorted_angles, ext = self._beams(heading_rad)
         if order is None:
-            ranges, hit = self.index.cast(origin, dirs, self.range_m, sorted_angles)
+            ranges, hit = self.index.cast(origin, dirs, self.range_m, sorted_angles, ext)
         else:
-            r_s, h_s = self.index.cast(origin, dirs[order], self.range_m, sorted_angles)
+            r_s, h_s = self.index.cast(origin, dirs[order], self.range_m, sorted_angles, ext)
             ranges, hit = np.empty_like(r_s), np.empty_like(h_s)
             ranges[order], hit[order] = r_s, h_s
         if self.noise_std_m > 0.0 and rng is not None:
@@ -83,7 +83,7 @@ class RangeSensor:
         points = origin + dirs * ranges[:, None]
         return Scan(origin=origin, angles=angles, ranges=ranges, hit=hit, points=points)
 
-    def _beams(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    def _beams(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
         """World-frame beam angles and directions for a heading, and their ascending order (cached)."""
         cached = self._beam_cache
         if cached is not None and cached[0] == heading_rad:
@@ -92,9 +92,11 @@ class RangeSensor:
         dirs = np.column_stack([np.cos(angles), np.sin(angles)])
         wrapped = (angles + math.pi) % (2.0 * math.pi) - math.pi
         order = np.argsort(wrapped, kind="stable")
+        srt = wrapped[order]
+        ext = np.concatenate([srt, srt + 2.0 * math.pi])
         if np.array_equal(order, np.arange(order.shape[0])):
-            beams = (angles, dirs, None, wrapped)
+            beams = (angles, dirs, None, srt, ext)
         else:
-            beams = (angles, dirs, order, wrapped[order])
+            beams = (angles, dirs, order, srt, ext)
         self._beam_cache = (heading_rad, beams)
         return beams

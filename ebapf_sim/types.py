@@ -67,7 +67,7 @@ class TaskInfo:
     bounds: tuple[float, float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class Observation:
     """What the controller sees at one control step."""
 
@@ -80,7 +80,7 @@ class Observation:
     new_cells: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class Command:
     """The controller's output: a force on the robot's centre, world frame, newtons.
 
@@ -91,7 +91,7 @@ class Command:
     give_up: bool = False
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class ControlTrace:
     """Why the controller did what it did, for the recorder and for tests.
 
