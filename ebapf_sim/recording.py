@@ -245,7 +245,7 @@ class RerunRecorder:
         color: RGBA of the robot and its path (default orange).
     """
 
-    def __init__(self, path: str | os.PathLike | None, *, recording_id: str | None = None, field_every: int = 50,
+    def __init__(self, path: str | os.PathLike | None, *, recording_id: str | None = None, field_every: int = 100,
                  entity_root: str = "", stream: rr.RecordingStream | None = None, blueprint: bool = True,
                  u_max: float = U_MAX_J, batch_steps: int = BATCH_STEPS,
                  color: tuple[int, int, int, int] = _C_ROBOT):
@@ -720,7 +720,7 @@ class SharedRecording:
         blueprint: send the blueprint at :meth:`close`.
     """
 
-    def __init__(self, path: str | os.PathLike, recording_id: str, *, field_every: int = 50, blueprint: bool = True):
+    def __init__(self, path: str | os.PathLike, recording_id: str, *, field_every: int = 100, blueprint: bool = True):
         self.path = check_record_path(path)
         self.recording_id = recording_id
         self.field_every = field_every
