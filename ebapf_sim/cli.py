@@ -269,6 +269,3 @@ def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
 def main() -> None:  # pragma: no cover
     app()
 from ebapf_sim import cli_bench  # noqa: E402,F401
-
-if __name__ == "__main__":  # python -m ebapf_sim.cli
-    app()
