@@ -191,8 +191,8 @@ class PotentialField:
         The samples are the cell centres, or with ``max_side`` those of every ``stride``-th cell,
         ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
-        The attraction is cached per (grid geometry, goal); obstacle repulsion and sources are only
-        evaluated within reach.
+        The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
+        (sources move it, the map does not always change); both are only evaluated within reach.
         """
         p = self.p
         c = grid.cell_m
@@ -207,15 +207,22 @@ class PotentialField:
             m = int(math.ceil(reach / c)) + 1
             by0, by1, bx0, bx1 = grid.bbox
             y0, y1, x0, x1 = max(by0 - m, 0), min(by1 + m, grid.ny), max(bx0 - m, 0), min(bx1 + m, grid.nx)
-            dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
-            ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
-            rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
-            sel = np.ix_(ry, rx)
-            rr, cc = np.nonzero(dist[sel] * c < reach)
-            fr, fc = ry[rr], rx[cc]  # crop-relative fine indices of the samples within reach
-            ox = (fc - ix[fr, fc]) * c
-            oy = (fr - iy[fr, fc]) * c
-            self._add_radial(u, fx, fy, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0, p.rho_min)
+            key = (grid.version, st)
+            cached = getattr(self, "_rep_cache", None)
+            if cached is None or cached[0] is not grid or cached[1] != key:  # a new map, or it changed
+                dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
+                ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
+                rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
+                rr, cc = np.nonzero(dist[np.ix_(ry, rx)] * c < reach)
+                fr, fc = ry[rr], rx[cc]  # crop-relative fine indices of the samples within reach
+                ox = (fc - ix[fr, fc]) * c
+                oy = (fr - iy[fr, fc]) * c
+                rep = (np.zeros_like(u), np.zeros_like(u), np.zeros_like(u))
+                self._add_radial(*rep, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0, p.rho_min)
+                self._rep_cache = cached = (grid, key, rep)
+            u += cached[2][0]
+            fx += cached[2][1]
+            fy += cached[2][2]
         for s in sources:
             reach = s.influence_m + self.radius
             k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)

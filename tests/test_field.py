@@ -165,3 +165,15 @@ def test_subsampled_image_pixels_are_exact_samples():
         s = f.sample(x, y, g, GOAL, (src,))
         assert img.u[r, k] == pytest.approx(s.u, rel=1e-5, abs=1e-5)
         np.testing.assert_allclose([img.fx[r, k], img.fy[r, k]], s.f_total, rtol=1e-4, atol=1e-4)
+
+
+def test_image_follows_map_changes():
+    """The cached repulsion is recomputed when the map gains cells, and for another grid."""
+    f = field()
+    g = grid_with([[5.05, 5.05]])
+    before = f.image(g, GOAL).u.copy()
+    g.mark_points(np.array([[3.05, 3.05]]))
+    after = f.image(g, GOAL).u
+    assert after[30, 29] > before[30, 29]  # next to the new cell
+    other = grid_with([[7.05, 7.05]])
+    assert f.image(other, GOAL).u[70, 69] > before[70, 69]
