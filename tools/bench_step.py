@@ -180,8 +180,9 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
     goal = np.array(world.goal.position)
     times = []
     for _ in range(repeats):
+        fresh = ctrl._make_field(ctrl.task)  # no cached parts: the whole recomputation
         t0 = time.perf_counter()
-        ctrl.field.image(grid, goal, ())
+        fresh.image(grid, goal, ())
         times.append(time.perf_counter() - t0)
     return statistics.median(times) * 1e6
 
