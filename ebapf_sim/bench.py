@@ -316,6 +316,7 @@ class _PoolSweep:
     def __init__(self, tasks: Sequence[Task], workers: int):
         self.workers = workers
         self.pending = deque(tasks)
+        self._children_before = set(multiprocessing.active_children())
         self.pool = self._new_pool(workers)  # forks now, before the caller starts any thread
         self.inflight: dict[Future, Task] = {}
         self._fill()
@@ -370,6 +371,14 @@ class _PoolSweep:
         for proc in procs:
             with contextlib.suppress(Exception):
                 proc.join(timeout=5)
+        self.reap()
+
+    def reap(self) -> None:
+        """End any worker the pool started that is still alive (one may have been spawned late)."""
+        for proc in set(multiprocessing.active_children()) - self._children_before:
+            with contextlib.suppress(Exception):
+                proc.terminate()
+                proc.join(timeout=5)
 
 
 @contextlib.contextmanager
@@ -384,6 +393,7 @@ def _pool_sweep(tasks: Sequence[Task], workers: int) -> Iterator[Iterator[dict[s
         raise
     finally:
         sweep.pool.shutdown(wait=True, cancel_futures=True)
+        sweep.reap()
 
 
 def ray_available() -> bool:

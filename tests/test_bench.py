@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import time
 
 import pytest
 
@@ -221,6 +222,9 @@ def test_interrupt_stops_the_workers():
     with pytest.raises(KeyboardInterrupt):
         consume_one()
     assert len(seen) == 1
+    deadline = time.monotonic() + 5.0  # a worker the pool was starting as it shut down may need a moment
+    while [p for p in multiprocessing.active_children() if p.is_alive()] and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert not [p for p in multiprocessing.active_children() if p.is_alive()]
 
 
