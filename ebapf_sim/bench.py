@@ -50,6 +50,7 @@ from typing import Any
 
 from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.episode import RESULT_FIELDS, SIM_KEYS, run_episode, split_params
+from ebapf_sim.optimal import optimal_length
 from ebapf_sim.stats import GroupSummary
 from ebapf_sim.types import Recorder
 from ebapf_sim.world import WorldSpec
@@ -213,7 +214,7 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
             raise BenchError(f"two different worlds are named {w.name!r} ({by_name[w.name].source}, {w.source})")
     tasks: dict[tuple[str, str, int, str], Task] = {}
     for w in by_name.values():
-        opt = _optimal(w) if optimal else None
+        opt = optimal_length(w) if optimal else None
         for c in controllers:
             for s in sets:
                 overrides = canonical_overrides(c, s, w)
@@ -225,12 +226,6 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
 
 def _anonymous(world: WorldSpec) -> WorldSpec:
     return dataclasses.replace(world, source="")
-
-
-def _optimal(world: WorldSpec) -> float | None:
-    from ebapf_sim.optimal import optimal_length
-
-    return optimal_length(world)
 
 
 # --- running -----------------------------------------------------------------------------------------

@@ -266,6 +266,4 @@ def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
         raise typer.Exit(130) from None
 
 
-def main() -> None:  # pragma: no cover
-    app()
 from ebapf_sim import cli_bench  # noqa: E402,F401

@@ -13,6 +13,7 @@ import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params
 from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.optimal import optimal_length
 from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor
 from ebapf_sim.types import Controller, Event, NullRecorder, Observation, Recorder, StepRecord, TaskInfo
@@ -245,15 +246,8 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
             wall_time_s=wall, trajectory=traj[: step + 1].copy(), events=events, params=all_params)
         rec.end(result.as_dict(), events)
     if compute_optimal:
-        result.optimal_length_m = optimal_length_or_none(world)
+        result.optimal_length_m = optimal_length(world)
     return result
-
-
-def optimal_length_or_none(world: WorldSpec) -> float | None:
-    """The optimal-path reference for ``world`` (None where no path exists)."""
-    from ebapf_sim.optimal import optimal_length
-
-    return optimal_length(world)
 
 
 def _params_of(ctrl: Any) -> dict[str, Any]:

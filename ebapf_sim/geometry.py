@@ -16,11 +16,6 @@ def wrap_angle(theta: float | np.ndarray) -> float | np.ndarray:
     return (theta + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def wrap_deg(theta_deg: float | np.ndarray) -> float | np.ndarray:
-    """Wrap degrees to ``[-180, 180)``."""
-    return (theta_deg + 180.0) % 360.0 - 180.0
-
-
 class EdgeIndex:
     """Static segments bucketed on a grid so a ray scan only looks at nearby edges.
 
