@@ -97,9 +97,8 @@ class ControlTrace:
 
     Forces are the field's components at the robot (N): attractive, obstacle repulsion,
     virtual-source repulsion and their sum (the negative gradient of the total potential).
-    ``extra`` holds controller-specific state; its optional ``"viz"`` entry is drawn by the
-    recorder under ``/controller/NAME``: ``{"circles": {NAME: ((x, y, r), ...)}, "points":
-    {NAME: ((x, y), ...)}, "text": {NAME: str}}`` (logged when a value changes).
+    ``extra`` holds controller-specific state for tests and analysis; ``viz`` is what the recorder
+    draws of it (see :class:`Viz`).
     """
 
     f_att: np.ndarray
@@ -112,6 +111,20 @@ class ControlTrace:
     sources: tuple[VirtualSource, ...] = ()
     sources_changed: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    viz: Viz | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Viz:
+    """A controller's own drawings, logged by the recorder under ``/controller/NAME`` when they change.
+
+    Each mapping goes from an entity name to what is drawn there: ``circles`` as ``((x, y, r), ...)``
+    (m), ``points`` as ``((x, y), ...)`` (m), ``text`` as one line. An empty tuple clears the entity.
+    """
+
+    circles: tuple[tuple[str, tuple[tuple[float, float, float], ...]], ...] = ()
+    points: tuple[tuple[str, tuple[tuple[float, float], ...]], ...] = ()
+    text: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +175,10 @@ class Controller(Protocol):
     def act(self, obs: Observation) -> tuple[Command, ControlTrace]: ...
 
     def field_image(self, obs: Observation) -> FieldImage | None: ...
+
+    def counters(self) -> dict[str, int]:
+        """Episode totals the result reports: at least ``equilibria`` and ``sources_injected``."""
+        ...
 
 
 class Recorder(Protocol):
