@@ -1,8 +1,20 @@
-"""Checks shared by the parameter dataclasses (one message style everywhere)."""
+"""Checks shared by the parameter dataclasses and the input parsers (one message style everywhere)."""
 
 from __future__ import annotations
 
+import difflib
 import math
+from collections.abc import Iterable
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """A hint for a misspelt ``word``: ``" (did you mean 'CLOSEST'?)"``, or ``""`` if nothing is close.
+
+    The hint starts with a space so it can be appended to a message as is:
+    ``f"unknown key {word!r}{did_you_mean(word, allowed)}"``.
+    """
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def require_positive(params: object, names: tuple[str, ...]) -> None:
