@@ -1,0 +1,47 @@
+"""The viewer layout embedded in every recording."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import rerun.blueprint as rrb
+
+from ebapf_sim.recording.style import METRIC_LABELS, METRICS, entity_path, join_path
+
+
+def build_blueprint(roots: Sequence[str], bounds: Sequence[float]) -> rrb.Blueprint:
+    """The layout embedded in every file.
+
+    A 2D world view (world, map, field image and gradient, robot, path, scan, forces, sources) of
+    every root overlaid, y up; a 3D view of each root's potential surface; the metrics; the event log.
+    """
+    xmin, ymin, xmax, ymax = bounds
+    m = 0.03 * max(xmax - xmin, ymax - ymin)
+    trail = rrb.VisibleTimeRanges(timeline="step", start=rrb.TimeRangeBoundary.infinite(),
+                                  end=rrb.TimeRangeBoundary.cursor_relative(seq=0))
+    contents = []
+    for r in roots:
+        contents += [join_path(r, "world/**"), join_path(r, "map/**"), join_path(r, "field/potential"),
+                     join_path(r, "field/gradient"), join_path(r, "robot/**"), join_path(r, "sources/**"),
+                     join_path(r, "controller/**")]
+    world = rrb.Spatial2DView(
+        name="World", origin="/", contents=contents, background=[25, 25, 25],
+        visual_bounds=rrb.VisualBounds2D(x_range=[xmin - m, xmax + m], y_range=[-(ymax + m), -(ymin - m)]),
+        overrides={entity_path("path", r): trail for r in roots})
+    cx, cy, span = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax), max(xmax - xmin, ymax - ymin)
+    surfaces = [rrb.Spatial3DView(
+        name=f"Potential surface {r}".strip(), origin=entity_path("surface", r), background=[25, 25, 25],
+        eye_controls=rrb.EyeControls3D(position=[xmin - 0.1 * span, ymin - 0.6 * span, 0.55 * span],
+                                       look_target=[cx, cy, 0.0], eye_up=[0.0, 0.0, 1.0]))
+        for r in roots]
+    if len(roots) == 1:
+        metrics = rrb.TimeSeriesView(name="Metrics", origin="/", contents=[join_path(roots[0], "metrics/**")])
+    else:  # one plot per metric, every run in it
+        metrics = rrb.Tabs(*[rrb.TimeSeriesView(name=METRIC_LABELS[m], origin="/",
+                                                contents=[entity_path(m, r) for r in roots]) for m in METRICS])
+    shown = ["loglevel", "body"] if len(roots) == 1 else ["entitypath", "loglevel", "body"]
+    events = rrb.TextLogView(name="Events", origin="/", contents=[entity_path("events", r) for r in roots],
+                             columns=rrb.archetypes.TextLogColumns(text_log_columns=shown))
+    right = rrb.Vertical(surfaces[0] if len(surfaces) == 1 else rrb.Tabs(*surfaces), metrics, events,
+                         row_shares=[4, 3, 2])
+    return rrb.Blueprint(rrb.Horizontal(world, right, column_shares=[3, 2]), collapse_panels=True)

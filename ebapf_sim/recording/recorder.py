@@ -1,0 +1,567 @@
+"""The writers: :class:`RerunRecorder` (one episode) and :class:`SharedRecording` (several in one file).
+
+Also the stream setup (deterministic chunking, no wall-clock timeline) and the ``--record`` path check.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+import ebapf_sim
+from ebapf_sim.recording.blueprint import build_blueprint
+from ebapf_sim.recording.buffer import BATCH_STEPS, StepBuffer
+from ebapf_sim.recording.style import (
+    C_BOUNDS,
+    C_CONTROLLER,
+    C_FORCE,
+    C_GOAL,
+    C_GRADIENT,
+    C_HIT,
+    C_METRIC,
+    C_OBSTACLE,
+    C_OCCUPIED,
+    C_RAY,
+    C_ROBOT,
+    C_SOURCE,
+    C_START,
+    FLIPPED,
+    FORCE_M_PER_N,
+    FORCE_MAX_M,
+    FORCES,
+    METRIC_LABELS,
+    METRICS,
+    ROOT_COLOURS,
+    U_MAX_J,
+    VIRIDIS_LUT,
+    FieldGeometry,
+    entity_path,
+    join_path,
+)
+from ebapf_sim.types import Event, FieldImage, StepRecord, VirtualSource
+
+APP_ID = "ebapf_sim"
+FLUSH_NUM_ROWS = 256
+"""Rows the stream's batcher holds before it writes a chunk (see :func:`_new_stream`)."""
+_EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel.ERROR,
+                 "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
+                 "interrupted": rr.TextLogLevel.WARN}
+_TERMINAL_KINDS = ("goal_reached", "timeout")
+_ROOT_RE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
+
+
+class RecordingPathError(ValueError):
+    """A ``--record`` path that cannot be written (the message is one line naming the path)."""
+
+
+def check_record_path(path: str | os.PathLike) -> Path:
+    """Validate a recording path before an episode starts.
+
+    Args:
+        path: the ``.rrd`` file to write (it may exist; it is overwritten).
+
+    Returns:
+        The path as a :class:`~pathlib.Path`.
+
+    Raises:
+        RecordingPathError: the path does not end in ``.rrd``, is a directory, its parent does not
+            exist or is not a writable directory, or the file exists and is not writable.
+    """
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise RecordingPathError(f"{p}: is a directory, expected a .rrd file path")
+    if p.suffix != ".rrd":
+        raise RecordingPathError(f"{p}: a recording path must end in .rrd")
+    parent = p.parent
+    if not parent.exists():
+        raise RecordingPathError(f"{p}: directory {parent} does not exist")
+    if not parent.is_dir():
+        raise RecordingPathError(f"{p}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RecordingPathError(f"{p}: directory {parent} is not writable")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise RecordingPathError(f"{p}: file is not writable")
+    return p
+
+
+def default_record_path(world_name: str, controller: str, seed: int) -> Path:
+    """``{world}_{controller}_seed{seed}.rrd`` in the current directory (unsafe characters -> ``_``)."""
+    return Path(f"{_slug(world_name)}_{_slug(controller)}_seed{seed}.rrd")
+
+
+def default_recording_id(world_name: str, controller: str, seed: int) -> str:
+    """The recording id used when none is given: the same episode always gets the same id."""
+    return f"{_slug(world_name)}_{_slug(controller)}_seed{seed}"
+
+
+class RerunRecorder:
+    """Records one episode to a Rerun ``.rrd`` file (implements the ``Recorder`` protocol).
+
+    Per-step data is buffered into preallocated numpy arrays and sent with ``send_columns`` every
+    ``batch_steps`` steps and at the end, so memory stays flat on long runs; images are logged only
+    when they change, throttled by ``field_every``.
+
+    Example:
+        >>> with RerunRecorder("run.rrd") as rec:                      # doctest: +SKIP
+        ...     run_episode(world, "ebapf", seed=0, recorder=rec)
+
+    Args:
+        path: the ``.rrd`` file (checked with :func:`check_record_path`; the file is created at
+            :meth:`begin`). Ignored when ``stream`` is given.
+        recording_id: defaults to :func:`default_recording_id` of the episode.
+        field_every: fewest steps between two field/occupancy images caused by grid changes.
+        entity_root: prefix of every entity path (``""``: paths start at ``/``).
+        stream: log into this existing stream (see :class:`SharedRecording`); :meth:`end` then
+            flushes but does not disconnect it, and no blueprint or file is set up.
+        blueprint: embed the default blueprint in the file.
+        u_max: top of the potential's colour and height range (J).
+        batch_steps: steps buffered between two ``send_columns`` batches.
+        color: RGBA of the robot and its path (default orange).
+    """
+
+    def __init__(self, path: str | os.PathLike | None, *, recording_id: str | None = None, field_every: int = 100,
+                 entity_root: str = "", stream: rr.RecordingStream | None = None, blueprint: bool = True,
+                 u_max: float = U_MAX_J, batch_steps: int = BATCH_STEPS,
+                 color: tuple[int, int, int, int] = C_ROBOT):
+        if field_every < 1:
+            raise ValueError("field_every: must be >= 1")
+        if not (math.isfinite(u_max) and u_max > 0):
+            raise ValueError("u_max: must be a finite number > 0")
+        self.path = None if stream is not None or path is None else check_record_path(path)
+        if self.path is None and stream is None:
+            raise ValueError("a path or a stream is required")
+        self.recording_id = recording_id
+        self.field_every = int(field_every)
+        self.root = entity_root.strip("/")
+        if self.root and not _ROOT_RE.fullmatch(self.root):
+            raise ValueError(f"entity_root {entity_root!r}: use letters, digits, '_', '-', '.' (and '/')")
+        self.u_max = float(u_max)
+        self.batch_steps = int(batch_steps)
+        self.color = color
+        self._blueprint = blueprint
+        self._stream = stream
+        self._owns_stream = stream is None
+        self._begun = False
+        self._closed = False
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self._buf: StepBuffer | None = None
+        self._last_field_step = -(10**9)
+        self._grid_dirty = False
+        self._last_occ_step = -(10**9)
+        self._occ_version = -1
+        self._grid = None
+        self._geom: FieldGeometry | None = None
+        self._zgrid: np.ndarray | None = None  # the last potential image, quantised
+        self._logged: Counter[Event] = Counter()  # events already in the log
+        self._last_step = -1
+        self._last_time = 0.0
+        self._dt = None
+        self._goal = (0.0, 0.0)
+        self._bounds: tuple[float, ...] | None = None
+        self._viz_last: dict[tuple[str, str], Any] = {}
+        self._occ_frame: tuple | None = None
+
+    # -- context manager ------------------------------------------------------------------------
+    def __enter__(self) -> RerunRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def stream(self) -> rr.RecordingStream | None:
+        """The recording stream (created at :meth:`begin` unless one was given)."""
+        return self._stream
+
+    @property
+    def bounds(self) -> tuple[float, ...] | None:
+        """The recorded world's bounds (known after :meth:`begin`)."""
+        return self._bounds
+
+    # -- Recorder protocol ----------------------------------------------------------------------
+    def wants_field(self, step: int, grid_changed: bool, sources_changed: bool) -> bool:
+        """Whether the episode should compute a :class:`FieldImage` for this step.
+
+        True at step 0, when the sources changed, and when the known grid changed since the last
+        field and at least ``field_every`` steps have passed since it.
+        """
+        self._grid_dirty = self._grid_dirty or grid_changed
+        if step == 0 or sources_changed:
+            return True
+        return self._grid_dirty and step - self._last_field_step >= self.field_every
+
+    def begin(self, world: Any, meta: dict[str, Any]) -> None:
+        """Open the stream (and file), store the run's properties and log the static world."""
+        if self._closed:
+            raise RuntimeError("this recorder is closed; use a new one per episode")
+        self._reset_state()
+        controller = str(meta.get("controller", "?"))
+        seed = meta.get("seed", 0)
+        params = dict(meta.get("params", {}))
+        self._dt = params.get("dt")
+        if self.recording_id is None:
+            self.recording_id = default_recording_id(world.name, controller, seed)
+        if self._owns_stream:
+            self._stream = _new_stream(self.recording_id)
+            bp = build_blueprint([self.root], world.bounds) if self._blueprint else None
+            self._stream.save(self.path, default_blueprint=bp)
+            self._stream.send_recording_name(f"{world.name} / {controller} / seed {seed}")
+        self._begun = True
+        self._goal = (float(world.goal.position[0]), float(world.goal.position[1]))
+        self._bounds = tuple(world.bounds)
+        self._send_properties(world, controller, seed, params)
+        self._log_static(world)
+        self._buf = StepBuffer(self.batch_steps, int(world.sensor.rays))
+
+    def log_step(self, rec: StepRecord) -> None:
+        """Buffer one step; log events, sources and images right away when there are any."""
+        if not self._begun or self._closed:
+            raise RuntimeError("log_step before begin() or after close()")
+        self._last_step, self._last_time = rec.step, rec.time_s
+        self._grid = rec.grid
+        if rec.field is not None:
+            self._log_field(rec.step, rec.time_s, rec.field)
+        if rec.grid.version != self._occ_version and (
+                rec.field is not None or rec.step - self._last_occ_step >= self.field_every):
+            self._log_occupancy(rec.step, rec.time_s, rec.grid)
+        if rec.trace.sources_changed:
+            self._log_sources(rec.step, rec.time_s, rec.trace.sources)
+        for event in rec.trace.events:
+            self._log_event(event, rec.time_s)
+        viz = rec.trace.extra.get("viz") if rec.trace.extra else None
+        if viz:
+            self._log_viz(rec.step, rec.time_s, viz)
+        assert self._buf is not None
+        self._buf.append(rec, self._surface_z(rec.position))
+        if self._buf.full:
+            self._flush()
+
+    def end(self, result: dict[str, Any], events: list[Event]) -> None:
+        """Log the end events and final state, store the result, and close (own stream only)."""
+        if not self._begun or self._closed:
+            return
+        try:
+            self._log_final(result, events)
+            self._flush()
+            # without wall_time_s: the same episode gives the same recording (``rerun rrd compare`` passes)
+            deterministic = {k: v for k, v in result.items() if k != "wall_time_s"}
+            self._stream.send_property(self._prop("result"), rr.AnyValues(**_plain(deterministic)))
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Send what is buffered and finalise the file (idempotent).
+
+        A recorder writing into a shared stream only flushes its buffer.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if not self._begun:
+            return
+        try:
+            self._flush()
+        finally:
+            if self._owns_stream and self._stream is not None:
+                self._stream.disconnect()
+
+    # -- static content -------------------------------------------------------------------------
+    def _p(self, key: str) -> str:
+        return entity_path(key, self.root)
+
+    def _prop(self, name: str) -> str:
+        return f"{self.root}.{name}" if self.root else name
+
+    def _send_properties(self, world: Any, controller: str, seed: int, params: dict[str, Any]) -> None:
+        s = self._stream
+        run = {"world": world.name, "world_source": str(world.source), "controller": controller, "seed": seed,
+               "version": ebapf_sim.__version__, "rerun_version": rr.__version__,
+               "recording_id": self.recording_id, "entity_root": self.root, "field_every": self.field_every,
+               "u_max": self.u_max, "force_m_per_n": FORCE_M_PER_N, "force_max_m": FORCE_MAX_M}
+        with contextlib.suppress(Exception):
+            run["world_toml"] = world.to_toml()
+        s.send_property(self._prop("run"), rr.AnyValues(**_plain(run)))
+        if params:
+            s.send_property(self._prop("params"), rr.AnyValues(**_plain(params)))
+
+    def _log_static(self, world: Any) -> None:
+        s, p = self._stream, self._p
+        xmin, ymin, xmax, ymax = world.bounds
+        span = max(xmax - xmin, ymax - ymin)
+        lw = span / 1000.0  # line radius: 0.02 m (0.04 m wide) in a 20 m world
+        for top in FLIPPED:
+            s.log(join_path(self.root, top), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
+                                            radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
+        polys = [np.vstack([np.asarray(o.vertices, float), np.asarray(o.vertices[:1], float)])
+                 for o in world.obstacles]
+        s.log(p("obstacles"), rr.LineStrips2D(polys, radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
+        r = world.robot.radius_m
+        s.log(p("start"), rr.Points2D([world.robot.start], radii=0.5 * r, colors=[C_START], labels=["start"],
+                                      draw_order=11), static=True)
+        tol = world.goal.tolerance_m
+        s.log(p("goal"), rr.Points2D([world.goal.position], radii=0.5 * r, colors=[C_GOAL], labels=["goal"],
+                                     draw_order=11),
+              rr.Ellipses2D(centers=[world.goal.position], half_sizes=[[tol, tol]], line_radii=lw,
+                            colors=[C_GOAL], draw_order=11), static=True)
+        s.log(p("robot"), rr.Points2D.from_fields(radii=r, colors=[self.color], draw_order=30), static=True)
+        s.log(p("path"), rr.LineStrips2D.from_fields(radii=lw, colors=[self.color[:3] + (200,)], draw_order=20),
+              static=True)
+        s.log(p("scan"), rr.LineStrips2D.from_fields(radii=lw / 4, colors=[C_RAY], draw_order=15), static=True)
+        s.log(p("hits"), rr.Points2D.from_fields(radii=1.5 * lw, colors=[C_HIT], draw_order=16), static=True)
+        for key in FORCES:
+            s.log(p(key), rr.Arrows2D.from_fields(radii=lw, colors=[C_FORCE[key]], draw_order=40), static=True)
+        label = f"{self.root}: " if self.root else ""
+        for name in METRICS:
+            colour = self.color if self.root else C_METRIC[name]  # shared files: one colour per run
+            s.log(p(name), rr.SeriesLines(names=label + METRIC_LABELS[name], colors=[colour], widths=1.5),
+                  static=True)
+        s.log(p("gradient"), rr.Arrows2D.from_fields(radii=0.75 * lw, colors=[C_GRADIENT], draw_order=5), static=True)
+        s.log(p("surface"), rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        s.log(p("surface_robot"), rr.Points3D.from_fields(radii=r, colors=[self.color]), static=True)
+
+    # -- occasional content ---------------------------------------------------------------------
+    def _at(self, step: int, time_s: float) -> None:
+        self._stream.set_time("step", sequence=step)
+        self._stream.set_time("sim_time", duration=time_s)
+
+    def _geometry_for(self, shape: tuple[int, int], x0: float, y0: float, cell: float) -> FieldGeometry:
+        """The (cached) sub-grids of this image shape; logs the static image transforms once."""
+        g = self._geom
+        if g is not None and g.key == (shape, x0, y0, cell):
+            return g
+        g = self._geom = FieldGeometry(shape, x0, y0, cell, self.u_max)
+        t = rr.Transform3D(translation=[x0, y0, 0.0], scale=[cell, cell, 1.0])
+        s = self._stream
+        s.log(self._p("potential"), t, static=True)
+        s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
+        return g
+
+    def _occupancy_frame(self, grid: Any) -> None:
+        """Log the occupancy image's transform and colours once (the map's cells, not the field's pixels)."""
+        key = (grid.occ.shape, grid.x0, grid.y0, grid.cell_m)
+        if self._occ_frame == key:
+            return
+        self._occ_frame = key
+        t = rr.Transform3D(translation=[grid.x0, grid.y0, 0.0], scale=[grid.cell_m, grid.cell_m, 1.0])
+        self._stream.log(self._p("occupancy"), t, rr.AnnotationContext([(0, "free", (0, 0, 0, 0)),
+                                                                        (1, "occupied", C_OCCUPIED)]), static=True)
+
+    def _log_field(self, step: int, time_s: float, f: FieldImage) -> None:
+        self._last_field_step = step
+        self._grid_dirty = False
+        self._at(step, time_s)
+        g = self._geometry_for(f.u.shape, f.x0, f.y0, f.cell_m)
+        s = self._stream
+        q = np.rint(np.clip(f.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)
+        s.log(self._p("potential"), rr.DepthImage(q, meter=255.0 / self.u_max, colormap="viridis",
+                                                  depth_range=[0, 255], draw_order=-20))
+        s.log(self._p("gradient"), rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_vectors(f)))
+        self._zgrid = q
+        s.log(self._p("surface"), rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
+                                                        vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
+
+    def _surface_z(self, pos: np.ndarray) -> float:
+        """Height of the last surface under ``pos`` (0 before the first field)."""
+        g, q = self._geom, self._zgrid
+        if g is None or q is None:
+            return 0.0
+        return g.height_at(q, float(pos[0]), float(pos[1]))
+
+    def _log_occupancy(self, step: int, time_s: float, grid: Any) -> None:
+        self._occ_version = grid.version
+        self._last_occ_step = step
+        self._at(step, time_s)
+        self._occupancy_frame(grid)
+        # a copy: rerun may read the array later, on another thread, and the grid keeps changing
+        self._stream.log(self._p("occupancy"), rr.SegmentationImage(grid.occ.astype(np.uint8), draw_order=-10))
+
+    def _log_sources(self, step: int, time_s: float, sources: tuple[VirtualSource, ...]) -> None:
+        self._at(step, time_s)
+        s = self._stream
+        if not sources:
+            s.log(self._p("sources"), rr.Clear(recursive=True))
+            return
+        pos = [src.position for src in sources]
+        s.log(self._p("sources"), rr.Points2D(pos, radii=0.12, colors=[C_SOURCE], draw_order=35,
+                                              labels=[f"source {src.ident}" for src in sources]))
+        s.log(self._p("source_radius"), rr.Ellipses2D(
+            centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources],
+            line_radii=0.015, colors=[C_SOURCE], draw_order=35))
+
+    def _log_viz(self, step: int, time_s: float, viz: dict[str, Any]) -> None:
+        """Log a controller's own state (``ControlTrace.extra["viz"]``) under ``/controller/NAME``.
+
+        ``viz`` maps ``"circles"`` to ``{name: ((x, y, r), ...)}``, ``"points"`` to
+        ``{name: ((x, y), ...)}`` and ``"text"`` to ``{name: str}``; each entity is logged only when
+        its value changes, and cleared when it becomes empty.
+        """
+        for kind, items in viz.items():
+            for name, value in items.items():
+                key = (kind, name)
+                if self._viz_last.get(key) == value:
+                    continue
+                self._viz_last[key] = value
+                self._at(step, time_s)
+                path = join_path(self.root, f"controller/{name}")
+                if not value:
+                    self._stream.log(path, rr.Clear(recursive=False))
+                elif kind == "circles":
+                    arr = np.asarray(value, float).reshape(-1, 3)
+                    self._stream.log(path, rr.Ellipses2D(centers=arr[:, :2], half_sizes=np.repeat(arr[:, 2:3], 2, 1),
+                                                         line_radii=0.02, colors=[C_CONTROLLER], draw_order=33))
+                elif kind == "points":
+                    self._stream.log(path, rr.Points2D(np.asarray(value, float).reshape(-1, 2), radii=0.1,
+                                                       colors=[C_CONTROLLER], labels=[name], draw_order=34))
+                elif kind == "text":
+                    self._stream.log(path, rr.TextDocument(str(value)))
+
+    def _log_event(self, event: Event, time_s: float) -> None:
+        self._logged[event] += 1
+        self._at(event.step, time_s)
+        x, y = event.position
+        text = f"{event.kind} at ({x:.2f}, {y:.2f})" + (f": {event.detail}" if event.detail else "")
+        self._stream.log(self._p("events"), rr.TextLog(text, level=_EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO)),
+                         rr.AnyValues(kind=event.kind))
+
+    def _log_final(self, result: dict[str, Any], events: list[Event]) -> None:
+        """Events not logged yet (goal reached, timeout; an interruption) and the final pose."""
+        seen = Counter(self._logged)
+        fresh = []
+        for e in events:
+            if seen[e] > 0:
+                seen[e] -= 1
+            else:
+                fresh.append(e)
+        n = int(result.get("steps", self._last_step + 1))
+        if result.get("outcome") == "interrupted" and not any(e.kind in _TERMINAL_KINDS for e in fresh):
+            pos = self._buf.last_position() if self._buf is not None else (math.nan, math.nan)
+            fresh.append(Event("interrupted", n, pos, f"interrupted after {n} steps"))
+        for e in fresh:
+            self._log_event(e, self._time_of(e.step))
+        final = next((e for e in fresh if e.kind in _TERMINAL_KINDS and e.step == self._last_step + 1), None)
+        if final is not None:
+            self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
+                                  math.dist(final.position, self._goal), self._surface_z(final.position))
+        if self._grid is not None and self._grid.version != self._occ_version:
+            self._log_occupancy(max(self._last_step, 0), self._last_time, self._grid)
+
+    def _time_of(self, step: int) -> float:
+        if self._dt is not None:
+            return step * float(self._dt)
+        return self._last_time / self._last_step * step if self._last_step > 0 else 0.0
+
+    # -- batched per-step content -----------------------------------------------------------------
+    def _flush(self) -> None:
+        buf = self._buf
+        if buf is None or buf.n == 0:
+            return
+        for entity, indexes, columns in buf.batches(self.root):
+            self._stream.send_columns(entity, indexes, columns)
+        buf.clear()
+
+
+class SharedRecording:
+    """One ``.rrd`` holding several episodes, each under its own entity root (``ebapf compare``).
+
+    Example:
+        >>> with SharedRecording("cmp.rrd", "cmp-seed0") as shared:      # doctest: +SKIP
+        ...     for c in ("apf", "ebapf"):
+        ...         run_episode(world, c, seed=0, recorder=shared.recorder(c))
+
+    The blueprint (all roots' worlds overlaid in one 2D view, a 3D surface tab per root, all
+    metrics in one plot, all events in one log) is sent when the recording is closed.
+
+    Args:
+        path: the ``.rrd`` file.
+        recording_id: the id of the one recording.
+        field_every: passed to every recorder.
+        blueprint: send the blueprint at :meth:`close`.
+    """
+
+    def __init__(self, path: str | os.PathLike, recording_id: str, *, field_every: int = 100, blueprint: bool = True):
+        self.path = check_record_path(path)
+        self.recording_id = recording_id
+        self.field_every = field_every
+        self._blueprint = blueprint
+        self._stream = _new_stream(recording_id)
+        self._stream.save(self.path)
+        self._recorders: list[RerunRecorder] = []
+        self._closed = False
+
+    @property
+    def stream(self) -> rr.RecordingStream:
+        return self._stream
+
+    def recorder(self, entity_root: str, **kwargs: Any) -> RerunRecorder:
+        """A recorder writing below ``/{entity_root}`` into this recording."""
+        root = entity_root.strip("/")
+        if not root or any(r.root == root for r in self._recorders):
+            raise ValueError(f"entity_root {entity_root!r}: must be non-empty and unique in the recording")
+        kwargs.setdefault("field_every", self.field_every)
+        kwargs.setdefault("color", ROOT_COLOURS[len(self._recorders) % len(ROOT_COLOURS)])
+        rec = RerunRecorder(self.path, recording_id=self.recording_id, entity_root=root, stream=self._stream,
+                            blueprint=False, **kwargs)
+        self._recorders.append(rec)
+        return rec
+
+    def close(self) -> None:
+        """Flush every recorder, send the blueprint, and finalise the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            for rec in self._recorders:
+                rec.close()
+            bounds = next((r.bounds for r in self._recorders if r.bounds is not None), None)
+            if self._blueprint and self._recorders and bounds is not None:
+                self._stream.send_blueprint(build_blueprint([r.root for r in self._recorders], bounds))
+        finally:
+            self._stream.disconnect()
+
+    def __enter__(self) -> SharedRecording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _new_stream(recording_id: str) -> rr.RecordingStream:
+    """An explicit stream with deterministic chunking and no wall-clock timeline.
+
+    The batcher flushes on size or on :data:`FLUSH_NUM_ROWS` rows, never on a timer (a timer makes
+    the chunking depend on wall-clock time). The row limit bounds memory: small rows (sources,
+    events) are undercounted by the byte threshold and would otherwise pile up in the batcher.
+    """
+    config = rr.ChunkBatcherConfig(flush_tick=1e6, flush_num_rows=FLUSH_NUM_ROWS)
+    stream = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=config)
+    stream.set_log_time_enabled(False)
+    return stream
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).strip("_") or "run"
+
+
+def _plain(values: dict[str, Any]) -> dict[str, Any]:
+    """Values rerun can store as properties: numbers, bools and strings; None dropped, others str()."""
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if v is None:
+            continue
+        if isinstance(v, np.generic):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            v = str(v)
+        out[str(k)] = v if isinstance(v, bool | int | float | str) else str(v)
+    return out
