@@ -1,4 +1,10 @@
-"""The episode loop: sense -> map -> field -> control -> physics -> record."""
+"""The episode: sense -> map -> control -> physics -> record, one step at a time.
+
+:class:`Episode` is the stepping API (Gymnasium-shaped: ``reset`` then ``step`` until ``terminated``
+or ``truncated``); :func:`run_episode` is the whole loop over it. A step's phases are methods of their
+own (``_sense``, ``_control``, ``_physics``, ``_record``), so a profiler, or a ``timer`` passed to the
+episode, sees each of them.
+"""
 
 from __future__ import annotations
 
@@ -11,96 +17,42 @@ from typing import Any
 
 import numpy as np
 
-from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params
+from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.optimal import optimal_length
+from ebapf_sim.params import SIM_KEYS, SimParams, split_params, sim_params
 from ebapf_sim.physics import Simulation
-from ebapf_sim.sensors import RangeSensor
-from ebapf_sim.types import Controller, Event, NullRecorder, Observation, Recorder, StepRecord, TaskInfo
-from ebapf_sim.validate import require_positive
+from ebapf_sim.sensors import RangeSensor, Scan
+from ebapf_sim.types import (
+    Command,
+    ControlTrace,
+    Controller,
+    Event,
+    Observation,
+    Recorder,
+    StepRecord,
+    TaskInfo,
+)
 from ebapf_sim.world import WorldSpec
 
-RESULT_FIELDS = ("world", "controller", "seed", "reached_goal", "outcome", "steps", "sim_time_s", "path_length_m",
-                 "optimal_length_m", "collisions", "min_clearance_m", "equilibria", "sources_injected",
-                 "wall_time_s")
+__all__ = ["RESULT_FIELDS", "SIM_KEYS", "Episode", "EpisodeResult", "PhaseTimer", "SimParams", "StepResult",
+           "run_episode", "split_params"]
 
+RESULT_FIELDS = ("world", "controller", "seed", "reached_goal", "outcome", "steps", "max_steps", "sim_time_s",
+                 "path_length_m", "optimal_length_m", "collisions", "min_clearance_m", "equilibria",
+                 "sources_injected", "wall_time_s")
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SimParams:
-    """Episode-level parameters (settable with ``--set`` like the controller's).
-
-    Attributes:
-        dt: control period (s).
-        substeps: fixed pymunk steps per control period.
-        cell: occupancy-grid cell size (m).
-        max_steps: control steps before the episode times out.
-    """
-
-    dt: float = 0.05
-    substeps: int = 2
-    cell: float = 0.1
-    max_steps: int = 4000
-
-    def __post_init__(self) -> None:
-        require_positive(self, ("dt", "cell"))
-        for name in ("substeps", "max_steps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: must be an integer >= 1")
-
-
-SIM_KEYS = tuple(f.name for f in dataclasses.fields(SimParams))
-
-
-def split_params(controller: str, overrides: Mapping[str, Any] | None,
-                 world: WorldSpec | None = None) -> tuple[SimParams, Any]:
-    """Validated ``(SimParams, controller params)`` from the world's ``[controller]`` table and overrides.
-
-    Keys naming a :class:`SimParams` field go to the simulation, the rest to the controller.
-    Raises :class:`ParamError` with a one-line message on an unknown key or a bad value.
-    """
-    merged: dict[str, Any] = _world_table(controller, world) if world is not None else {}
-    merged.update(overrides or {})
-    sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
-    coerced = {}
-    for k, v in sim_kw.items():
-        typ = int if k in ("substeps", "max_steps") else float
-        ok = isinstance(v, str) or (isinstance(v, int | float) and not isinstance(v, bool)
-                                    and (typ is float or float(v).is_integer()))
-        try:
-            if not ok:
-                raise ValueError
-            coerced[k] = typ(v)
-        except ValueError:
-            raise ParamError(f"{k}: expected {typ.__name__}, got {v!r}") from None
-    try:
-        sim = SimParams(**coerced)
-    except ValueError as exc:
-        raise ParamError(str(exc)) from None
-    return sim, make_params(controller, merged)
-
-
-def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
-    """The world's ``[controller]`` table, keeping the keys this controller (or the simulation) has.
-
-    A key some other registered controller has is skipped (a world may tune EB-APF and still be run
-    with classical APF); a key no controller has is an error naming the world file.
-    """
-    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)} | set(SIM_KEYS)
-    known = set(own)
-    for name in controller_names():
-        known |= {f.name for f in dataclasses.fields(controller_class(name).Params)}
-    table = {}
-    for key, value in world.controller:
-        if key not in known:
-            raise ParamError(f"{world.source}: controller.{key}: unknown parameter")
-        if key in own:
-            table[key] = value
-    return table
+PHASES = ("sensing", "mapping", "control", "physics", "record")
 
 
 @dataclass(slots=True, kw_only=True)
 class EpisodeResult:
-    """The outcome of one episode (``as_dict`` gives the documented result object)."""
+    """The outcome of one episode (``as_dict`` gives the documented result object).
+
+    ``outcome`` is ``reached_goal`` or ``stalled`` (terminated: the task ended), ``timeout`` (truncated
+    at ``max_steps``), ``interrupted``, or ``running`` while the episode is still going.
+    ``optimal_length_m`` is left ``None`` by the loop; callers that want the reference fill it in
+    (:func:`ebapf_sim.optimal.optimal_length`).
+    """
 
     world: str
     controller: str
@@ -108,6 +60,7 @@ class EpisodeResult:
     reached_goal: bool
     outcome: str
     steps: int
+    max_steps: int
     sim_time_s: float
     path_length_m: float
     optimal_length_m: float | None
@@ -124,128 +77,293 @@ class EpisodeResult:
         return {k: getattr(self, k) for k in RESULT_FIELDS}
 
 
-def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, seed: int = 0,
-                params: Mapping[str, Any] | None = None, max_steps: int | None = None,
-                recorder: Recorder | None = None, on_step: Callable[[int], None] | None = None,
-                compute_optimal: bool = True) -> EpisodeResult:
-    """Run one episode of ``controller`` in ``world``.
+@dataclass(slots=True)
+class StepResult:
+    """What one :meth:`Episode.step` did.
+
+    ``observation`` is what the controller sees next (once the episode is over: the final state);
+    ``terminated``: the task ended (goal reached, or the controller gave up); ``truncated``: the step
+    budget ran out; ``events`` happened during this step (including the final one).
+    """
+
+    observation: Observation | None
+    terminated: bool
+    truncated: bool
+    events: tuple[Event, ...]
+    command: Command
+    trace: ControlTrace | None
+
+
+class PhaseTimer:
+    """Accumulates wall time per phase of the step (``seconds[phase]``); pass one as ``Episode(timer=...)``."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PHASES, 0.0)
+
+    def add(self, phase: str, seconds: float) -> None:
+        self.seconds[phase] += seconds
+
+
+class Episode:
+    """One episode of a controller in a world, stepped by the caller.
 
     Args:
         world: the scenario.
-        controller: a registered controller name, or a Controller instance (then ``params`` only
-            sets :class:`SimParams` keys).
+        controller: a registered controller name, or a Controller instance (then ``params`` only sets
+            :class:`SimParams` keys).
+        params: ``--set``-style overrides (strings or values) for the simulation and the controller,
+            on top of the world's ``[controller]`` table.
         seed: seeds one ``SeedSequence``; its children drive sensor noise and the controller.
-        params: ``--set``-style overrides (strings or values) for the simulation and controller.
+        recorder: a sink called every step (``None``: nothing is recorded, and no step record is built).
         max_steps: overrides ``SimParams.max_steps``.
-        recorder: a sink called every step (default: records nothing).
-        on_step: called with the step index after every step (progress bars).
-        compute_optimal: fill ``optimal_length_m`` with the shortest-path reference.
+        timer: a :class:`PhaseTimer` to charge each phase's wall time to (``None``: not timed).
 
-    Same world, controller, parameters and seed give the same result and trajectory, bit for bit.
+    Every parameter is checked here, before anything runs: a bad one raises :class:`ParamError`
+    (including those that depend on the robot, such as ``dt``/``substeps`` or EB-APF's source range).
+    Same world, controller, parameters and seed give the same trajectory, bit for bit.
     """
-    if isinstance(controller, str):
-        sim_p, ctrl_p = split_params(controller, params, world)
-        ctrl: Controller = controller_class(controller)(ctrl_p)
-    else:
-        sim_p, _ = split_params("apf", {k: v for k, v in (params or {}).items() if k in SIM_KEYS})
-        ctrl = controller
-    if max_steps is not None:
-        sim_p = dataclasses.replace(sim_p, max_steps=int(max_steps))
-    rec = recorder if recorder is not None else NullRecorder()
-    recording = type(rec) is not NullRecorder  # skip building step records nobody reads
-    sensor_ss, ctrl_ss = np.random.SeedSequence(seed).spawn(2)
-    noise_rng = np.random.default_rng(sensor_ss)
-    ctrl_rng = np.random.default_rng(ctrl_ss)
 
-    robot = world.robot
-    sim = Simulation(world, dt=sim_p.dt, substeps=sim_p.substeps)
-    sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m, fov_deg=world.sensor.fov_deg,
-                         noise_std_m=world.sensor.noise_std_m, edges=world.edges(), bounds=world.bounds)
-    grid = OccupancyGrid(world.bounds, sim_p.cell)
-    goal = np.array(world.goal.position, dtype=float)
-    task = TaskInfo(goal=goal, goal_tolerance_m=world.goal.tolerance_m, robot_radius_m=robot.radius_m,
-                    robot_mass_kg=robot.mass_kg, max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
-                    dt_s=sim_p.dt, bounds=world.bounds)
-    ctrl.reset(rng=ctrl_rng, task=task)
-    all_params = {**dataclasses.asdict(sim_p), **_params_of(ctrl)}
-    rec.begin(world, {"controller": ctrl.name, "seed": seed, "params": all_params})
+    def __init__(self, world: WorldSpec, controller: str | Controller = "ebapf", *,
+                 params: Mapping[str, Any] | None = None, seed: int = 0, recorder: Recorder | None = None,
+                 max_steps: int | None = None, timer: PhaseTimer | None = None):
+        if isinstance(controller, str):
+            sim_p, ctrl_p = split_params(controller, params, world)
+            self.controller: Controller = controller_class(controller)(ctrl_p)
+        else:
+            sim_p = sim_params(params)
+            self.controller = controller
+        if max_steps is not None:
+            if int(max_steps) < 1:
+                raise ParamError("max_steps: must be an integer >= 1")
+            sim_p = dataclasses.replace(sim_p, max_steps=int(max_steps))
+        self.world = world
+        self.sim_params = sim_p.resolved(world)
+        self.recorder = recorder
+        self.timer = timer
+        self.seed = seed
+        robot = world.robot
+        self.task = TaskInfo(goal=np.array(world.goal.position, dtype=float), goal_tolerance_m=world.goal.tolerance_m,
+                             robot_radius_m=robot.radius_m, robot_mass_kg=robot.mass_kg,
+                             max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
+                             dt_s=self.sim_params.dt, bounds=world.bounds)
+        self._sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m, fov_deg=world.sensor.fov_deg,
+                                   noise_std_m=world.sensor.noise_std_m, edges=world.edges(), bounds=world.bounds)
+        self._check()
+        self._started = False
+        self._closed = False
 
-    heading = math.radians(robot.heading_deg)
-    turns_with_motion = world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed in the world
-    traj = np.empty((sim_p.max_steps + 1, 2))
-    events: list[Event] = []
-    tol = world.goal.tolerance_m
-    min_clear = math.inf
-    path = 0.0
-    outcome = "timeout"
-    step = 0
-    contacts_seen = 0
-    t0 = time.perf_counter()
-    pos = sim.position
-    traj[0] = pos
+    def _check(self) -> None:
+        """Raise :class:`ParamError` now for parameters that only the robot and the task can judge."""
+        try:
+            Simulation.check_step(self.world, dt=self.sim_params.dt, substeps=self.sim_params.substeps)
+            self.controller.reset(rng=np.random.default_rng(0), task=self.task)
+        except ParamError:
+            raise
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Observation:
+        """Start (or restart) the episode; return the first observation.
+
+        ``seed`` replaces the episode's seed; ``None`` keeps the one given at construction.
+        """
+        if self._started and not self._closed:
+            self.close()
+        if seed is not None:
+            self.seed = int(seed)
+        sp = self.sim_params
+        sensor_ss, ctrl_ss = np.random.SeedSequence(self.seed).spawn(2)
+        self._noise_rng = np.random.default_rng(sensor_ss)
+        self.sim = Simulation(self.world, dt=sp.dt, substeps=sp.substeps)
+        self.grid = OccupancyGrid(self.world.bounds, sp.cell)
+        self.controller.reset(rng=np.random.default_rng(ctrl_ss), task=self.task)
+        self.params = {**dataclasses.asdict(sp), **_params_of(self.controller)}
+        self._recording = self.recorder is not None
+        if self._recording:
+            self.recorder.begin(self.world, {"controller": self.controller.name, "seed": self.seed,
+                                             "params": self.params})
+        self._heading = math.radians(self.world.robot.heading_deg)
+        self._turns_with_motion = self.world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed
+        self.steps = 0
+        self.path_length_m = 0.0
+        self.min_clearance_m = math.inf
+        self.outcome = "running"
+        self.events: list[Event] = []
+        self._contacts_seen = 0
+        self._traj = np.empty((sp.max_steps + 1, 2))
+        self._t0 = time.perf_counter()
+        self._wall = 0.0
+        self._started, self._closed = True, False
+        self._observe(self.sim.position)
+        return self.obs
+
+    def step(self, command: Command | np.ndarray | None = None) -> StepResult:
+        """Advance one control step.
+
+        With ``command`` ``None`` the episode's controller acts on the current observation; otherwise
+        ``command`` (a :class:`Command` or a force array, N, world frame) is applied instead and the
+        controller is not called (the caller is the controller).
+        """
+        if not self._started or self.outcome != "running":
+            raise RuntimeError("step() on an episode that is not running: call reset() first")
+        obs = self.obs
+        step = self.steps
+        if command is None:
+            cmd, trace = self._control(obs)
+        else:
+            cmd = command if isinstance(command, Command) else Command(force=np.asarray(command, dtype=float))
+            trace = None
+        pos = obs.position
+        at = (float(pos[0]), float(pos[1]))
+        events: list[Event] = [] if trace is None else list(trace.events)
+        if cmd.give_up:
+            events.append(Event("gave_up", step, at, f"{self.controller.name} gave up at an equilibrium"))
+        self._physics(cmd.force)
+        if self.sim.contacts != self._contacts_seen:
+            self._contacts_seen = self.sim.contacts
+            events.append(Event("contact", step, at, f"contact #{self._contacts_seen} with an obstacle"))
+        if self._recording and trace is not None:
+            self._record(obs, cmd, trace, events)
+        new_pos = self.sim.position
+        self.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
+        self.steps = step = step + 1
+        self._traj[step] = new_pos
+        if cmd.give_up:
+            self.outcome = "stalled"
+        self._observe(new_pos)
+        events.extend(self._final_events)
+        self.events.extend(events)
+        done = self.outcome != "running"
+        if done:
+            self.close()
+        return StepResult(observation=self.obs, terminated=self.outcome in ("reached_goal", "stalled"),
+                          truncated=self.outcome == "timeout", events=tuple(events), command=cmd, trace=trace)
+
+    def close(self, outcome: str | None = None) -> None:
+        """End the episode (idempotent): fix the outcome (``interrupted`` if it was still running) and
+        finalise the recording."""
+        if self._closed or not self._started:
+            return
+        if outcome is not None or self.outcome == "running":
+            self.outcome = outcome or "interrupted"
+        self._wall = time.perf_counter() - self._t0
+        self._closed = True
+        if self._recording:
+            self.recorder.end(self.result().as_dict(), self.events)
+
+    def result(self) -> EpisodeResult:
+        """The episode's result so far (final once it has terminated, been truncated or closed)."""
+        c = self.controller.counters()
+        wall = self._wall if self._closed else time.perf_counter() - self._t0
+        return EpisodeResult(
+            world=self.world.name, controller=self.controller.name, seed=self.seed,
+            reached_goal=self.outcome == "reached_goal", outcome=self.outcome, steps=self.steps,
+            max_steps=self.sim_params.max_steps, sim_time_s=round(self.steps * self.sim_params.dt, 9),
+            path_length_m=self.path_length_m, optimal_length_m=None, collisions=self.sim.contacts,
+            min_clearance_m=self.min_clearance_m, equilibria=int(c.get("equilibria", 0)),
+            sources_injected=int(c.get("sources_injected", 0)), wall_time_s=wall,
+            trajectory=self._traj[: self.steps + 1].copy(), events=list(self.events), params=dict(self.params))
+
+    # -- the phases --------------------------------------------------------------------------------
+    def _observe(self, pos: np.ndarray) -> None:
+        """Check the end of the episode at ``pos``, then sense and map: the next observation."""
+        self._final_events: list[Event] = []
+        step = self.steps
+        vel = self.sim.velocity
+        self._clear = self.sim.clearance()
+        self.min_clearance_m = min(self.min_clearance_m, self._clear)
+        goal = self.task.goal
+        self._dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
+        at = (float(pos[0]), float(pos[1]))
+        if self.outcome == "running":
+            if self._dist <= self.task.goal_tolerance_m:
+                self.outcome = "reached_goal"
+                self._final_events.append(Event("goal_reached", step, at, f"goal reached after {step} steps"))
+            elif step >= self.sim_params.max_steps:
+                self.outcome = "timeout"
+                self._final_events.append(Event("timeout", step, at,
+                                                f"gave up: max_steps = {self.sim_params.max_steps} reached"))
+        if step == 0:
+            self._traj[0] = pos
+        speed = math.hypot(vel[0], vel[1])
+        if self._turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
+            self._heading = math.atan2(vel[1], vel[0])
+        scan = self._sense(pos)
+        new_cells = self._map(scan)
+        self.obs = Observation(step=step, time_s=step * self.sim_params.dt, position=pos, velocity=vel, scan=scan,
+                               grid=self.grid, new_cells=new_cells)
+
+    def _sense(self, pos: np.ndarray) -> Scan:
+        if self.timer is None:
+            return self._sensor.scan(pos, self._heading, self._noise_rng)
+        t0 = time.perf_counter()
+        scan = self._sensor.scan(pos, self._heading, self._noise_rng)
+        self.timer.add("sensing", time.perf_counter() - t0)
+        return scan
+
+    def _map(self, scan: Scan) -> int:
+        if self.timer is None:
+            return self.grid.integrate(scan)
+        t0 = time.perf_counter()
+        n = self.grid.integrate(scan)
+        self.timer.add("mapping", time.perf_counter() - t0)
+        return n
+
+    def _control(self, obs: Observation) -> tuple[Command, ControlTrace]:
+        if self.timer is None:
+            return self.controller.act(obs)
+        t0 = time.perf_counter()
+        out = self.controller.act(obs)
+        self.timer.add("control", time.perf_counter() - t0)
+        return out
+
+    def _physics(self, force: np.ndarray) -> None:
+        t0 = time.perf_counter() if self.timer is not None else 0.0
+        self.sim.step(force)
+        if self.timer is not None:
+            self.timer.add("physics", time.perf_counter() - t0)
+
+    def _record(self, obs: Observation, cmd: Command, trace: ControlTrace, events: list[Event]) -> None:
+        t0 = time.perf_counter() if self.timer is not None else 0.0
+        rec = self.recorder
+        grid_changed = obs.new_cells > 0
+        wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
+        fimg = self.controller.field_image(obs) if wants else None
+        rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
+                                scan=obs.scan, command=cmd, trace=dataclasses.replace(trace, events=tuple(events)),
+                                distance_to_goal_m=self._dist, true_clearance_m=self._clear,
+                                contacts=self.sim.contacts, grid=self.grid, grid_changed=grid_changed, field=fimg))
+        if self.timer is not None:
+            self.timer.add("record", time.perf_counter() - t0)
+
+
+def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, seed: int = 0,
+                params: Mapping[str, Any] | None = None, max_steps: int | None = None,
+                recorder: Recorder | None = None, on_step: Callable[[int], None] | None = None,
+                compute_optimal: bool = False, timer: PhaseTimer | None = None) -> EpisodeResult:
+    """Run one whole episode of ``controller`` in ``world`` (arguments as for :class:`Episode`).
+
+    ``on_step`` is called with the step count after every step (progress bars); with
+    ``compute_optimal`` the result's ``optimal_length_m`` is filled in after the episode.
+    An interrupt (Ctrl-C) closes the episode as ``interrupted`` (the recording keeps the steps so far)
+    and propagates.
+    """
+    ep = Episode(world, controller, params=params, seed=seed, recorder=recorder, max_steps=max_steps, timer=timer)
+    ep.reset()
     try:
-        while True:
-            vel = sim.velocity
-            clear = sim.clearance()
-            min_clear = min(min_clear, clear)
-            dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
-            if dist <= tol:
-                outcome = "reached_goal"
-                events.append(Event("goal_reached", step, (float(pos[0]), float(pos[1])),
-                                    f"goal reached after {step} steps"))
-                break
-            if step >= sim_p.max_steps:
-                events.append(Event("timeout", step, (float(pos[0]), float(pos[1])),
-                                    f"gave up: max_steps = {sim_p.max_steps} reached"))
-                break
-            speed = math.hypot(vel[0], vel[1])
-            if turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
-                heading = math.atan2(vel[1], vel[0])
-            scan = sensor.scan(pos, heading, noise_rng)
-            new_cells = grid.integrate(scan)
-            obs = Observation(step=step, time_s=step * sim_p.dt, position=pos, velocity=vel, scan=scan, grid=grid,
-                              new_cells=new_cells)
-            cmd, trace = ctrl.act(obs)
-            step_events = list(trace.events)
-            if cmd.give_up:
-                step_events.append(Event("gave_up", step, (float(pos[0]), float(pos[1])),
-                                         f"{ctrl.name} gave up at an equilibrium"))
-            sim.step(cmd.force)
-            if sim.contacts != contacts_seen:
-                contacts_seen = sim.contacts
-                step_events.append(Event("contact", step, (float(pos[0]), float(pos[1])),
-                                         f"contact #{contacts_seen} with an obstacle"))
-            events.extend(step_events)
-            if recording:
-                wants = rec.wants_field(step, new_cells > 0, trace.sources_changed)
-                fimg = ctrl.field_image(obs) if wants else None
-                rec.log_step(StepRecord(step=step, time_s=step * sim_p.dt, position=pos, velocity=vel, scan=scan,
-                                        command=cmd, trace=dataclasses.replace(trace, events=tuple(step_events)),
-                                        distance_to_goal_m=dist, true_clearance_m=clear, contacts=sim.contacts,
-                                        grid=grid, grid_changed=new_cells > 0, field=fimg))
-            new_pos = sim.position
-            path += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
-            pos = new_pos
-            step += 1
-            traj[step] = pos
+        done = False
+        while not done:
+            out = ep.step()
+            done = out.terminated or out.truncated
             if on_step is not None:
-                on_step(step)
-            if cmd.give_up:
-                outcome = "stalled"
-                break
-    except KeyboardInterrupt:
-        outcome = "interrupted"
-        raise
+                on_step(ep.steps)
     finally:
-        wall = time.perf_counter() - t0
-        result = EpisodeResult(
-            world=world.name, controller=ctrl.name, seed=seed, reached_goal=outcome == "reached_goal",
-            outcome=outcome, steps=step, sim_time_s=round(step * sim_p.dt, 9), path_length_m=path,
-            optimal_length_m=None, collisions=sim.contacts, min_clearance_m=min_clear,
-            equilibria=getattr(ctrl, "equilibria", 0), sources_injected=getattr(ctrl, "sources_injected", 0),
-            wall_time_s=wall, trajectory=traj[: step + 1].copy(), events=events, params=all_params)
-        rec.end(result.as_dict(), events)
+        ep.close()
+    result = ep.result()
     if compute_optimal:
+        from ebapf_sim.optimal import optimal_length
+
         result.optimal_length_m = optimal_length(world)
     return result
 

@@ -31,8 +31,7 @@ class Simulation:
         self.substeps = int(substeps)
         self.h = dt / self.substeps
         r = world.robot
-        if r.max_speed_mps * self.h >= r.radius_m:
-            raise ValueError("dt/substeps too large: the robot could move more than its radius per substep")
+        self.check_step(world, dt=dt, substeps=substeps)
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.damping = 1.0
@@ -69,6 +68,12 @@ class Simulation:
         self.space.on_collision(_ROBOT_TYPE, _OBSTACLE_TYPE, begin=begin, separate=separate)
         self._query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ ROBOT_CATEGORY)
         self._max_f = r.max_force_n
+
+    @staticmethod
+    def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
+        """Raise ``ValueError`` if the robot could move more than its radius in one substep."""
+        if world.robot.max_speed_mps * dt / int(substeps) >= world.robot.radius_m:
+            raise ValueError("dt/substeps too large: the robot could move more than its radius per substep")
 
     @property
     def position(self) -> np.ndarray:

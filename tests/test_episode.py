@@ -46,7 +46,7 @@ def test_noisy_sensor_is_deterministic_per_seed(world_of):
 
 
 def test_result_contract(world_of):
-    r = run_episode(world_of("paper_collinear"), "ebapf", seed=0)
+    r = run_episode(world_of("paper_collinear"), "ebapf", seed=0, compute_optimal=True)
     d = r.as_dict()
     assert tuple(d) == RESULT_FIELDS
     assert d["reached_goal"] and d["outcome"] == "reached_goal"
@@ -141,3 +141,99 @@ def test_world_controller_table_applies_where_it_can(tmp_path):
     f.write_text(f.read_text().replace("sigma_deg", "sigma_dg"))
     with pytest.raises(ParamError, match=r"w\.toml: controller\.sigma_dg: unknown parameter"):
         split_params("ebapf", {}, load_world(f))
+
+
+# -- the stepping API ----------------------------------------------------------------------------------
+
+def test_episode_steps_reproduce_run_episode_bit_for_bit(world_of):
+    from ebapf_sim import Episode
+
+    w = world_of("paper_wall_gap")
+    whole = run_episode(w, "ebapf", seed=4, max_steps=800)
+    ep = Episode(w, "ebapf", seed=4, max_steps=800)
+    obs = ep.reset()
+    assert obs.step == 0 and np.array_equal(obs.position, whole.trajectory[0])
+    positions = [obs.position]
+    while True:
+        out = ep.step()
+        positions.append(out.observation.position)
+        if out.terminated or out.truncated:
+            break
+    assert np.array_equal(np.array(positions), whole.trajectory)
+    assert strip_wall(ep.result().as_dict()) == strip_wall(whole.as_dict())
+    assert out.truncated == (whole.outcome == "timeout") and out.terminated == whole.reached_goal
+    with pytest.raises(RuntimeError, match="reset"):
+        ep.step()
+    # reset with the same seed replays the episode; another seed gives another one
+    ep.reset(seed=4)
+    again = [ep.step().observation.position for _ in range(300)]
+    assert np.array_equal(np.array(again), whole.trajectory[1:301])
+
+
+def test_episode_end_events_and_flags(world_of):
+    from ebapf_sim import Episode
+
+    ep = Episode(world_of("paper_collinear"), "apf", seed=0)
+    ep.reset()
+    kinds = []
+    while True:
+        out = ep.step()
+        kinds += [e.kind for e in out.events]
+        if out.terminated or out.truncated:
+            break
+    # classical APF stalls at the collinear deadlock: terminated (the task ended), not truncated
+    assert ep.result().outcome == "stalled" and out.terminated and not out.truncated
+    assert kinds.count("equilibrium") == 1 and kinds[-1] == "gave_up"
+    ep = Episode(world_of("paper_collinear"), "ebapf", seed=0, max_steps=20)
+    ep.reset()
+    outs = [ep.step() for _ in range(20)]
+    assert outs[-1].truncated and not outs[-1].terminated and [e.kind for e in outs[-1].events] == ["timeout"]
+    assert not any(o.truncated for o in outs[:-1])
+
+
+def test_caller_supplies_the_force():
+    """step(force) drives the body directly: a constant force from rest, far from any wall, is F/m·t."""
+    from ebapf_sim import Episode
+
+    w = world_from_dict({"name": "open", "bounds": [0, 0, 40, 40], "robot": {"start": [5.05, 20.05], "max_speed": 5.0,
+                                                                             "max_force": 10.0},
+                         "goal": {"position": [35.05, 20.05]}})
+    ep = Episode(w, "apf", seed=0)
+    ep.reset()
+    for _ in range(10):
+        out = ep.step(np.array([0.5, 0.0]))  # 0.5 N on 1 kg for 10 steps of 0.05 s
+        assert out.trace is None and not out.terminated
+    x = out.observation.position[0] - 5.05
+    # Chipmunk moves the body with the velocity it had before each substep, then updates the velocity:
+    # over 20 substeps of h = 0.025 s, x = sum_{k=0..19} k * a * h^2 = 190 * a * h^2
+    assert x == pytest.approx(0.5 * 0.025**2 * 190, rel=1e-9)
+    assert out.observation.velocity[0] == pytest.approx(0.25, rel=1e-9)
+    assert ep.result().equilibria == 0
+
+
+def test_robot_dependent_parameters_fail_before_anything_runs(world_of):
+    from ebapf_sim import Episode
+
+    with pytest.raises(ParamError, match="dt/substeps too large"):
+        Episode(world_of("paper_collinear"), "apf", params={"dt": 0.5, "substeps": 1})
+    with pytest.raises(ParamError, match="source_rho0"):
+        Episode(world_of("paper_collinear"), "ebapf", params={"R": 2.5, "source_rho0": 2.6})
+
+
+def test_automatic_budget_and_cell_follow_the_world():
+    from ebapf_sim import Episode
+    from ebapf_sim.params import MIN_BUDGET_STEPS
+
+    def world(size, radius):
+        return world_from_dict({"name": "s", "bounds": [0, 0, size, size],
+                                "robot": {"start": [1.05, 1.05], "radius": radius},
+                                "goal": {"position": [size - 1.05, size - 1.05]}})
+
+    small = Episode(world(20.0, 0.25), "apf")
+    assert small.sim_params.max_steps == MIN_BUDGET_STEPS and small.sim_params.cell == 0.1
+    big = Episode(world(256.0, 0.105), "apf")
+    # twice the perimeter (2 x 1024 m) at the robot's top speed (1 m/s) in 0.05 s steps
+    assert big.sim_params.max_steps == 40960 and big.sim_params.cell == pytest.approx(0.042)
+    assert Episode(world(256.0, 0.25), "apf", params={"max_steps": 7}).sim_params.max_steps == 7
+    r = run_episode(world(20.0, 0.25), "apf", max_steps=5)
+    assert r.max_steps == 5 and r.params["max_steps"] == 5 and r.params["cell"] == 0.1

@@ -78,6 +78,10 @@ class ApfController:
         self.equilibria = 0
         self.sources_injected = 0
 
+    def counters(self) -> dict[str, int]:
+        """Episode totals: equilibria detected and virtual sources injected."""
+        return {"equilibria": self.equilibria, "sources_injected": self.sources_injected}
+
     def _make_field(self, task: TaskInfo) -> PotentialField:
         return PotentialField(self.params.field_params(), robot_radius_m=task.robot_radius_m)
 

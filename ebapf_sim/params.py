@@ -1,0 +1,124 @@
+"""Episode-level parameters, and the split of ``--set`` overrides between the simulation and a controller."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params
+from ebapf_sim.validate import require_positive
+from ebapf_sim.world import WorldSpec
+
+MIN_BUDGET_STEPS = 4000
+"""The smallest automatic step budget (the paper worlds' budget)."""
+
+BUDGET_PERIMETERS = 2.0
+"""The automatic budget lets the robot travel this many times the world's perimeter at its top speed."""
+
+CELL_PER_RADIUS = 0.4
+"""The automatic occupancy-grid cell is this fraction of the robot radius (0.1 m for the 0.25 m robot)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimParams:
+    """Episode-level parameters (settable with ``--set`` like the controller's).
+
+    Attributes:
+        dt: control period (s).
+        substeps: fixed pymunk steps per control period.
+        cell: occupancy-grid cell size (m); 0 means automatic: ``CELL_PER_RADIUS`` times the robot
+            radius (0.1 m for the default 0.25 m robot).
+        max_steps: control steps before the episode times out; 0 means automatic: enough to travel
+            ``BUDGET_PERIMETERS`` times the world's perimeter at the robot's top speed, and at least
+            ``MIN_BUDGET_STEPS`` (4000 on a 20 m world, 40,960 on a 256 m map).
+    """
+
+    dt: float = 0.05
+    substeps: int = 2
+    cell: float = 0.0
+    max_steps: int = 0
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("dt",))
+        if not (self.cell >= 0.0 and math.isfinite(self.cell)):
+            raise ValueError("cell: must be > 0 (or 0: automatic)")
+        if self.substeps < 1:
+            raise ValueError("substeps: must be an integer >= 1")
+        if self.max_steps < 0:
+            raise ValueError("max_steps: must be an integer >= 1 (or 0: automatic)")
+
+    def resolved(self, world: WorldSpec) -> SimParams:
+        """These parameters with the automatic values (0) replaced by what they are for ``world``."""
+        return dataclasses.replace(self, cell=self.cell or auto_cell(world), max_steps=self.max_steps
+                                   or auto_budget(world, self.dt))
+
+
+def auto_cell(world: WorldSpec) -> float:
+    """The automatic occupancy-grid cell (m) for ``world``'s robot."""
+    return CELL_PER_RADIUS * world.robot.radius_m
+
+
+def auto_budget(world: WorldSpec, dt: float) -> int:
+    """The automatic step budget for ``world`` at control period ``dt`` (s)."""
+    perimeter = 2.0 * (world.width + world.height)
+    steps = math.ceil(BUDGET_PERIMETERS * perimeter / (world.robot.max_speed_mps * dt) - 1e-9)
+    return max(MIN_BUDGET_STEPS, steps)
+
+
+SIM_KEYS = tuple(f.name for f in dataclasses.fields(SimParams))
+
+
+def split_params(controller: str, overrides: Mapping[str, Any] | None,
+                 world: WorldSpec | None = None) -> tuple[SimParams, Any]:
+    """Validated ``(SimParams, controller params)`` from the world's ``[controller]`` table and overrides.
+
+    Keys naming a :class:`SimParams` field go to the simulation, the rest to the controller.
+    Raises :class:`ParamError` with a one-line message on an unknown key or a bad value.
+    """
+    merged: dict[str, Any] = _world_table(controller, world) if world is not None else {}
+    merged.update(overrides or {})
+    sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
+    coerced = {}
+    for k, v in sim_kw.items():
+        typ = int if k in ("substeps", "max_steps") else float
+        ok = isinstance(v, str) or (isinstance(v, int | float) and not isinstance(v, bool)
+                                    and (typ is float or float(v).is_integer()))
+        try:
+            if not ok:
+                raise ValueError
+            coerced[k] = typ(v)
+        except ValueError:
+            raise ParamError(f"{k}: expected {typ.__name__}, got {v!r}") from None
+    try:
+        sim = SimParams(**coerced)
+    except ValueError as exc:
+        raise ParamError(str(exc)) from None
+    return sim, make_params(controller, merged)
+
+
+def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:
+    """The :class:`SimParams` part of ``overrides`` alone (keys of no simulation field are ignored)."""
+    sim, _ = split_params("apf", {k: v for k, v in (overrides or {}).items() if k in SIM_KEYS})
+    return sim
+
+
+def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
+    """The world's ``[controller]`` table, keeping the keys this controller (or the simulation) has.
+
+    A key some other registered controller has is skipped (a world may tune EB-APF and still be run
+    with classical APF); a key no controller has is an error naming the world file.
+    """
+    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)} | set(SIM_KEYS)
+    known = set(own)
+    for name in controller_names():
+        known |= {f.name for f in dataclasses.fields(controller_class(name).Params)}
+    table = {}
+    for key, value in world.controller:
+        if key not in known:
+            raise ParamError(f"{world.source}: controller.{key}: unknown parameter")
+        if key in own:
+            table[key] = value
+    return table
