@@ -1,0 +1,167 @@
+"""What every ``ebapf`` command shares: the consoles, one-line errors, ``--set`` parsing, world lookup,
+the progress bar and table printing."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from ebapf_sim.controllers import controller_class
+from ebapf_sim.world import WorldError, WorldSpec, load_world
+
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+REPO_WORLDS = Path(__file__).resolve().parents[2] / "worlds"
+
+DEFAULT_CONTROLLERS = "apf,ebapf"
+
+ControllersOpt = Annotated[str, typer.Option("--controllers", "-c", help="Comma-separated controller names "
+                                             "(see `ebapf controllers`).")]
+SeedsOpt = Annotated[int, typer.Option("--seeds", min=1, help="Episodes per controller (and world, parameter "
+                                       "set): seeds SEED0 .. SEED0+N-1.")]
+Seed0Opt = Annotated[int, typer.Option("--seed0", min=0, help="First seed.")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="Parameter override KEY=VALUE (repeatable); a key "
+                                                  "applies to every selected controller that has it.")]
+
+
+class BadInput(Exception):
+    """Bad user input: reported as one line, exit status 2."""
+
+
+def fail(message: str) -> typer.Exit:
+    """Print ``error: MESSAGE`` (one line) to stderr; the exit (status 2) to raise."""
+    err.print(f"error: {message}", markup=False, soft_wrap=True)
+    return typer.Exit(2)
+
+
+def resolve_world_path(spec: str) -> Path:
+    """A world given as a path, or as a bare name found in ./worlds or the repository's worlds/."""
+    p = Path(spec)
+    if p.exists() or p.suffix == ".toml" or "/" in spec:
+        return p
+    for d in (Path.cwd() / "worlds", REPO_WORLDS):
+        cand = d / f"{spec}.toml"
+        if cand.exists():
+            return cand
+    return p
+
+
+def open_world(spec: str) -> WorldSpec:
+    """Load a world given as a path or a name; a bad file is :class:`BadInput`."""
+    try:
+        return load_world(resolve_world_path(spec))
+    except WorldError as exc:
+        raise BadInput(str(exc)) from None
+
+
+def worlds_dir() -> Path:
+    """``./worlds`` if it exists, else the repository's ``worlds/``."""
+    here = Path.cwd() / "worlds"
+    return here if here.is_dir() else REPO_WORLDS
+
+
+def parse_sets(items: list[str] | None) -> dict[str, str]:
+    """``["kr=2", "sigma_deg=30"]`` -> dict; a malformed item is bad input."""
+    result: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise BadInput(f"--set {item!r}: expected KEY=VALUE")
+        result[key.strip()] = value.strip()
+    return result
+
+
+def parse_controllers(spec: str) -> list[str]:
+    """``"apf, ebapf"`` -> ``["apf", "ebapf"]`` (validated, duplicates dropped)."""
+    names = list(dict.fromkeys(n.strip() for n in spec.split(",") if n.strip()))
+    if not names:
+        raise BadInput("--controllers: give at least one controller name")
+    for n in names:
+        controller_class(n)
+    return names
+
+
+def fmt(v: Any) -> str:
+    """A parameter value for a table: floats to 3 decimals, ``inf`` as such."""
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else f"{v:.3f}"
+    return str(v)
+
+
+def num(v: float | None, spec: str = ".2f", none: str = "—") -> str:
+    """An optional number for a table (``—`` when there is none)."""
+    return none if v is None else format(v, spec)
+
+
+@contextlib.contextmanager
+def progress(label: str, *, total: int | None = None, enabled: bool = True
+             ) -> Iterator[Callable[[int, int], None] | None]:
+    """A progress bar on a terminal's stderr.
+
+    Yields ``show(completed, errors)`` that moves the bar, or ``None`` when stderr is not a
+    terminal (or not ``enabled``), so that callers pass no callback at all.
+    """
+    if not (enabled and err.is_terminal):
+        yield None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("[red]{task.fields[errors]}[/]"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=err, transient=True) as prog:
+        task = prog.add_task(label, total=total, errors="")
+
+        def show(completed: int, errors: int = 0) -> None:
+            prog.update(task, completed=completed, errors=f"{errors} errors" if errors else "")
+
+        yield show
+
+
+def row_counter(show: Callable[[int, int], None] | None) -> Callable[[dict[str, Any]], None] | None:
+    """A per-row callback that counts finished rows (and error rows) onto a :func:`progress` bar."""
+    if show is None:
+        return None
+    done = errors = 0
+
+    def advance(row: dict[str, Any]) -> None:
+        nonlocal done, errors
+        done += 1
+        errors += bool(row.get("error"))
+        show(done, errors)
+
+    return advance
+
+
+def print_table(table: Table) -> None:
+    """Print a table to stdout; not cut to 80 columns when stdout is a file or a pipe."""
+    if out.is_terminal:
+        out.print(table)
+    else:
+        Console(width=200, highlight=False).print(table)
+
+
+def report_errors(rows: Sequence[dict[str, Any]]) -> None:
+    """Warn on stderr about rows whose episode raised (up to three distinct messages)."""
+    failed = [r for r in rows if r.get("error")]
+    if not failed:
+        return
+    err.print(f"warning: {len(failed)} episode(s) raised; their rows carry the error:", markup=False)
+    for msg in list(dict.fromkeys(r["error"] for r in failed))[:3]:
+        example = next(r for r in failed if r["error"] == msg)
+        err.print(f"  {example['world']} · {example['controller']} · seed {example['seed']}: {msg}", markup=False,
+                  soft_wrap=True)

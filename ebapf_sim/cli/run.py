@@ -1,0 +1,86 @@
+"""``ebapf run``: one episode, its result as a summary or one JSON object."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from ebapf_sim.bench import jsonable_row
+from ebapf_sim.cli.common import BadInput, err, fail, open_world, out, parse_sets, progress
+from ebapf_sim.controllers import ParamError
+from ebapf_sim.signals import sigterm_as_interrupt
+
+
+def run(
+    world: Annotated[str, typer.Argument(help="World file (worlds/NAME.toml) or a world name.")],
+    controller: Annotated[str, typer.Option("--controller", "-c", help="Controller name: "
+                                            "apf | ebapf | ... (see `ebapf controllers`).")] = "ebapf",
+    seed: Annotated[int, typer.Option(help="Episode seed (drives sensor noise and the sources).")] = 0,
+    max_steps: Annotated[int | None, typer.Option(help="Control steps before giving up (default 4000).",
+                                                  min=1)] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="Parameter override KEY=VALUE "
+                                                   "(repeatable); see the README for every key.")] = None,
+    record: Annotated[Path | None, typer.Option(help="Write a Rerun recording of every step to this "
+                                                ".rrd file ('auto': WORLD_CONTROLLER_seedN.rrd).")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print exactly one JSON object (the result).")] = False,
+) -> None:
+    """Run one episode and print its result."""
+    from ebapf_sim.episode import run_episode, split_params
+
+    path = None
+    try:
+        w = open_world(world)
+        overrides = parse_sets(set_)
+        if max_steps is not None:
+            overrides["max_steps"] = str(max_steps)
+        split_params(controller, overrides, w)  # validate everything before any file is touched
+        recorder = None
+        if record is not None:
+            from ebapf_sim.recording import (
+                RecordingPathError,
+                RerunRecorder,
+                check_record_path,
+                default_record_path,
+            )
+
+            path = default_record_path(w.name, controller, seed) if str(record) == "auto" else record
+            try:
+                path = check_record_path(path)
+            except RecordingPathError as exc:
+                raise BadInput(f"--record: {exc}") from None
+            recorder = RerunRecorder(path)
+    except (BadInput, ParamError) as exc:
+        raise fail(str(exc)) from None
+
+    with sigterm_as_interrupt(), progress("steps", enabled=not json_out) as show:
+        tick = None if show is None else (lambda step: show(step, 0) if step % 50 == 0 else None)
+        try:
+            res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick)
+        except KeyboardInterrupt:
+            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if path else "stopped"))
+            raise typer.Exit(130) from None
+        except ValueError as exc:  # parameter combinations a controller rejects at reset
+            raise fail(str(exc)) from None
+    d = res.as_dict()
+    if json_out:
+        sys.stdout.write(json.dumps(jsonable_row(d)) + "\n")
+        return
+    print_summary(d, recorded=path)
+
+
+def print_summary(d: dict[str, Any], recorded: Path | None = None) -> None:
+    """An episode result as three lines (and where its recording is)."""
+    outcome = {"reached_goal": "[green]reached the goal[/]", "stalled": "[red]stalled at an equilibrium[/]",
+               "timeout": "[yellow]timed out[/]"}.get(d["outcome"], d["outcome"])
+    out.print(f"[bold]{d['world']}[/] · {d['controller']} · seed {d['seed']}: {outcome}")
+    opt = d.get("optimal_length_m")
+    ratio = f" ({d['path_length_m'] / opt:.2f}× optimal {opt:.2f} m)" if opt else ""
+    out.print(f"  steps {d['steps']} ({d['sim_time_s']:.1f} s simulated) · path {d['path_length_m']:.2f} m{ratio}")
+    out.print(f"  contacts {d['collisions']} · min clearance {d['min_clearance_m']:.3f} m · "
+              f"equilibria {d['equilibria']} · sources {d['sources_injected']} · wall {d['wall_time_s']:.2f} s")
+    if recorded is not None:
+        out.print(f"  recording: {recorded}  (open it with: ebapf view {recorded})")

@@ -1,0 +1,36 @@
+"""``ebapf view``: open a recording in the Rerun viewer, or serve the web viewer."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ebapf_sim.cli.common import err, fail
+
+
+def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
+         web: Annotated[bool, typer.Option(help="Serve the web viewer on 127.0.0.1 instead.")] = False) -> None:
+    """Open a recording in the Rerun viewer (or serve it to a browser)."""
+    if not rrd.is_file():
+        raise fail(f"{rrd}: no such recording")
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise fail("the `rerun` viewer is not on PATH (pip install rerun-sdk)")
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if web or headless:
+        if headless and not web:
+            err.print("no display: serving the web viewer on 127.0.0.1 instead "
+                      "(or copy the file to a machine with a display and run `rerun FILE.rrd`)")
+        cmd = [exe, "--serve-web", "--bind", "127.0.0.1", str(rrd)]
+        err.print("open the URL printed below in a browser (Ctrl-C stops the server)")
+    else:
+        cmd = [exe, str(rrd)]
+    try:
+        raise typer.Exit(subprocess.call(cmd))
+    except KeyboardInterrupt:
+        raise typer.Exit(130) from None

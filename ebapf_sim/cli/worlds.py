@@ -1,0 +1,93 @@
+"""``ebapf worlds``: list, show, validate and generate world files."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from ebapf_sim.cli.common import BadInput, err, fail, open_world, out, worlds_dir
+from ebapf_sim.world import WorldError, load_world
+
+app = typer.Typer(help="List, show and validate world files.", no_args_is_help=True)
+
+
+@app.command("list")
+def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Directory of world files "
+                                                               "(default: ./worlds).")] = None) -> None:
+    """List the worlds in a directory."""
+    d = directory or worlds_dir()
+    if not d.is_dir():
+        raise fail(f"{d}: not a directory")
+    table = Table()
+    for col in ("file", "name", "size (m)", "obstacles"):
+        table.add_column(col, no_wrap=True)
+    for f in sorted(d.glob("*.toml")):
+        try:
+            w = load_world(f)
+        except WorldError as exc:
+            table.add_row(f.name, "[red]invalid[/]", "", "")
+            err.print(f"error: {exc}", markup=False, soft_wrap=True)
+            continue
+        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)))
+    out.print(table)
+
+
+@app.command("show")
+def worlds_show(world: Annotated[str, typer.Argument(help="World file or name.")]) -> None:
+    """Show a world's contents (as the TOML it normalises to)."""
+    try:
+        w = open_world(world)
+    except BadInput as exc:
+        raise fail(str(exc)) from None
+    sys.stdout.write(w.to_toml())
+
+
+@app.command("validate")
+def worlds_validate(files: Annotated[list[str], typer.Argument(help="World files to check.")]) -> None:
+    """Check world files; exit 2 if any is invalid (one line per bad file)."""
+    bad = 0
+    for f in files:
+        try:
+            w = open_world(f)
+        except BadInput as exc:
+            err.print(f"error: {exc}", markup=False, soft_wrap=True)
+            bad += 1
+            continue
+        out.print(f"ok: {f} ({w.name}, {len(w.obstacles)} obstacles)")
+    if bad:
+        raise typer.Exit(2)
+
+
+@app.command("generate")
+def worlds_generate(
+    kind: Annotated[str, typer.Option(help="clutter | u-trap | corridor | maze.")],
+    out_file: Annotated[Path, typer.Option("--out", help="World file to write (.toml).")],
+    seed: Annotated[int, typer.Option(min=0, help="Generator seed: the same kind, seed and size give the same "
+                                      "world.")] = 0,
+    size: Annotated[float, typer.Option(help="Side of the square world (m).")] = 20.0,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing file.")] = False,
+) -> None:
+    """Generate a procedural world and write it as a world file."""
+    from ebapf_sim.bench import write_atomic
+    from ebapf_sim.worldgen import KINDS, generate_world
+
+    try:
+        if kind not in KINDS:
+            raise BadInput(f"--kind {kind!r}: choose from {', '.join(KINDS)}")
+        parent = out_file.parent if str(out_file.parent) else Path(".")
+        if out_file.is_dir() or not parent.is_dir():
+            raise BadInput(f"--out: cannot write {out_file}")
+        if out_file.exists() and not force:
+            raise BadInput(f"--out: {out_file} exists (overwrite it with --force)")
+        world = generate_world(kind, seed, size_m=size)
+    except (BadInput, ValueError, RuntimeError) as exc:
+        raise fail(str(exc)) from None
+    try:
+        write_atomic(out_file, world.to_toml())
+    except OSError as exc:
+        raise fail(f"--out: {out_file}: {exc.strerror or exc}") from None
+    out.print(f"wrote {out_file} ({world.name}, {len(world.obstacles)} obstacles)")
