@@ -2,8 +2,8 @@
 
 :class:`Episode` is the stepping API (Gymnasium-shaped: ``reset`` then ``step`` until ``terminated``
 or ``truncated``); :func:`run_episode` is the whole loop over it. A step's phases are methods of their
-own (``_sense``, ``_control``, ``_physics``, ``_record``), so a profiler, or a ``timer`` passed to the
-episode, sees each of them.
+own (``_sense``, ``_map``, ``_control``, ``_physics``, ``_record``), so a profiler, or a
+:class:`PhaseTimer` passed to the episode, sees each of them.
 """
 
 from __future__ import annotations
@@ -271,7 +271,7 @@ class Episode:
         self._final_events: list[Event] = []
         step = self.steps
         vel = self.sim.velocity
-        self._clear = self.sim.clearance()
+        self._clear = self._timed("physics", self.sim.clearance)
         self.min_clearance_m = min(self.min_clearance_m, self._clear)
         goal = self.task.goal
         self._dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
@@ -294,38 +294,31 @@ class Episode:
         self.obs = Observation(step=step, time_s=step * self.sim_params.dt, position=pos, velocity=vel, scan=scan,
                                grid=self.grid, new_cells=new_cells)
 
-    def _sense(self, pos: np.ndarray) -> Scan:
+    def _timed(self, phase: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(*args)``, its wall time charged to ``phase`` when the episode has a timer."""
         if self.timer is None:
-            return self._sensor.scan(pos, self._heading, self._noise_rng)
+            return fn(*args)
         t0 = time.perf_counter()
-        scan = self._sensor.scan(pos, self._heading, self._noise_rng)
-        self.timer.add("sensing", time.perf_counter() - t0)
-        return scan
-
-    def _map(self, scan: Scan) -> int:
-        if self.timer is None:
-            return self.grid.integrate(scan)
-        t0 = time.perf_counter()
-        n = self.grid.integrate(scan)
-        self.timer.add("mapping", time.perf_counter() - t0)
-        return n
-
-    def _control(self, obs: Observation) -> tuple[Command, ControlTrace]:
-        if self.timer is None:
-            return self.controller.act(obs)
-        t0 = time.perf_counter()
-        out = self.controller.act(obs)
-        self.timer.add("control", time.perf_counter() - t0)
+        out = fn(*args)
+        self.timer.add(phase, time.perf_counter() - t0)
         return out
 
+    def _sense(self, pos: np.ndarray) -> Scan:
+        return self._timed("sensing", self._sensor.scan, pos, self._heading, self._noise_rng)
+
+    def _map(self, scan: Scan) -> int:
+        return self._timed("mapping", self.grid.integrate, scan)
+
+    def _control(self, obs: Observation) -> tuple[Command, ControlTrace]:
+        return self._timed("control", self.controller.act, obs)
+
     def _physics(self, force: np.ndarray) -> None:
-        t0 = time.perf_counter() if self.timer is not None else 0.0
-        self.sim.step(force)
-        if self.timer is not None:
-            self.timer.add("physics", time.perf_counter() - t0)
+        self._timed("physics", self.sim.step, force)
 
     def _record(self, obs: Observation, cmd: Command, trace: ControlTrace, events: list[Event]) -> None:
-        t0 = time.perf_counter() if self.timer is not None else 0.0
+        self._timed("record", self._log_step, obs, cmd, trace, events)
+
+    def _log_step(self, obs: Observation, cmd: Command, trace: ControlTrace, events: list[Event]) -> None:
         rec = self.recorder
         grid_changed = obs.new_cells > 0
         wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
@@ -334,8 +327,6 @@ class Episode:
                                 scan=obs.scan, command=cmd, trace=dataclasses.replace(trace, events=tuple(events)),
                                 distance_to_goal_m=self._dist, true_clearance_m=self._clear,
                                 contacts=self.sim.contacts, grid=self.grid, grid_changed=grid_changed, field=fimg))
-        if self.timer is not None:
-            self.timer.add("record", time.perf_counter() - t0)
 
 
 def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, seed: int = 0,

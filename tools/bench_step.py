@@ -3,12 +3,17 @@
 Runs the real episode loop (``run_episode``) on a 20 m x 20 m world with about 50 obstacles
 (36 rays, 0.1 m cells, no recording) and on a 100 m x 100 m world of the same obstacle density
 (1000 x 1000 cells). The per-step time is the median of the intervals between consecutive steps;
-the breakdown times each part inside the same loop through thin timing subclasses patched into
-the episode module (physics = pymunk stepping + clearance query, sensing = ray cast, mapping =
-grid integration, field = potential/force at the robot, control = the controller minus the field).
+the breakdown comes from the episode's own phase timer (``Episode(timer=PhaseTimer())``: physics =
+pymunk stepping + clearance query, sensing = ray cast, mapping = grid integration, control = the
+controller) with the field at the robot timed by a subclass of the controller (control = the
+controller minus the field).
 ``full_field_us`` is one recomputation of the whole field image (display only, never per step).
 
-    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record]
+    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--rays N]
+    python tools/bench_step.py --world FILE.toml [--controllers apf,ebapf,ebapf_plus] [--steps N]
+
+``--world`` measures the given world instead (mean / median / p99 step per controller, and the
+breakdown), e.g. an imported real map.
 
 With ``--record`` it also runs the 20 m episode recorded to a temporary .rrd and reports
 ``record_ratio`` = recorded / unrecorded wall time of the same episode.
@@ -26,17 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
-import ebapf_sim.episode as episode_mod
-from ebapf_sim.field import PotentialField
-from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.physics import Simulation
-from ebapf_sim.sensors import RangeSensor
-from ebapf_sim.world import WorldError, WorldSpec, world_from_dict
+from ebapf_sim.controllers import controller_class, make_params
+from ebapf_sim.episode import PhaseTimer, run_episode
+from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict
 
 PARTS = ("physics", "sensing", "mapping", "field", "control")
 
 
-def clutter_world(size: float, n_obstacles: int, seed: int = 11) -> WorldSpec:
+def clutter_world(size: float, n_obstacles: int, seed: int = 11, rays: int = 36) -> WorldSpec:
     """A square world with ``n_obstacles`` random discs and convex polygons, start and goal in opposite corners."""
     rng = np.random.default_rng(seed)
     start, goal = (1.05, 1.05), (size - 1.05, size - 1.05)
@@ -58,101 +60,59 @@ def clutter_world(size: float, n_obstacles: int, seed: int = 11) -> WorldSpec:
             a = rng.uniform(0, 2 * math.pi) + np.arange(k) * 2 * math.pi / k
             obstacles.append({"polygon": np.column_stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a)]).tolist()})
     data = {"name": f"bench-{size:g}m", "bounds": [0.0, 0.0, size, size], "robot": {"start": list(start)},
-            "goal": {"position": list(goal)}, "sensor": {"rays": 36, "range": 3.0}, "obstacles": obstacles}
+            "goal": {"position": list(goal)}, "sensor": {"rays": rays, "range": 3.0}, "obstacles": obstacles}
     try:
         return world_from_dict(data)
     except WorldError as exc:  # pragma: no cover - the draw above keeps clear of start and goal
         raise SystemExit(f"could not build the benchmark world: {exc}") from None
 
 
-class Timers:
-    def __init__(self) -> None:
-        self.t = dict.fromkeys((*PARTS, "act"), 0.0)
-
-
-def patched_classes(timers: Timers):
-    """Timing subclasses of the loop's parts (the library itself carries no timing code)."""
+def timed_controller(name: str, timer: PhaseTimer):
+    """The named controller, with the field evaluation at the robot (``sample``) charged to ``timer``."""
+    base = controller_class(name)
     pc = time.perf_counter
-    t = timers.t
 
-    class TSim(Simulation):
-        def step(self, force):
+    class Timed(base):  # a subclass: the library carries no timing code of its own
+        def sample(self, obs):
             t0 = pc()
-            super().step(force)
-            t["physics"] += pc() - t0
-
-        def clearance(self, *a, **k) -> float:
-            t0 = pc()
-            c = super().clearance(*a, **k)
-            t["physics"] += pc() - t0
-            return c
-
-    class TSensor(RangeSensor):
-        def scan(self, origin, heading_rad, rng=None):
-            t0 = pc()
-            s = super().scan(origin, heading_rad, rng)
-            t["sensing"] += pc() - t0
+            s = super().sample(obs)
+            timer.add("field", pc() - t0)
             return s
 
-    class TGrid(OccupancyGrid):
-        def integrate(self, scan):
-            t0 = pc()
-            n = super().integrate(scan)
-            t["mapping"] += pc() - t0
-            return n
-
-    orig_sample = PotentialField.sample
-
-    def sample(self, *a, **k):
-        t0 = pc()
-        s = orig_sample(self, *a, **k)
-        t["field"] += pc() - t0
-        return s
-
-    return TSim, TSensor, TGrid, sample, orig_sample
+    return Timed(make_params(name))
 
 
 def run_timed(world: WorldSpec, steps: int, controller: str = "ebapf", recorder=None):
     """Run one episode; return (per-step interval median us, wall time of the whole call (s), result)."""
     stamps: list[float] = []
     t0 = time.perf_counter()
-    res = episode_mod.run_episode(world, controller, seed=0, max_steps=steps, recorder=recorder,
-                                  on_step=lambda _s: stamps.append(time.perf_counter()), compute_optimal=False)
+    res = run_episode(world, controller, seed=0, max_steps=steps, recorder=recorder,
+                      on_step=lambda _s: stamps.append(time.perf_counter()))
     wall = time.perf_counter() - t0  # the whole call: recorder start-up and finalisation included
     dts = np.diff(np.asarray(stamps)) * 1e6
     return float(np.median(dts)) if dts.size else float("nan"), wall, res
 
 
-def breakdown(world: WorldSpec, steps: int) -> dict[str, float]:
-    timers = Timers()
-    TSim, TSensor, TGrid, sample, orig_sample = patched_classes(timers)
-    saved = (episode_mod.Simulation, episode_mod.RangeSensor, episode_mod.OccupancyGrid)
-    episode_mod.Simulation, episode_mod.RangeSensor, episode_mod.OccupancyGrid = TSim, TSensor, TGrid
-    PotentialField.sample = sample
-    try:
-        from ebapf_sim.controllers.ebapf import EbapfController
+def step_stats(world: WorldSpec, steps: int, controller: str) -> dict[str, float]:
+    """Mean, median and 99th-percentile step interval (us) of one unrecorded episode."""
+    stamps: list[float] = []
+    res = run_episode(world, controller, seed=0, max_steps=steps, on_step=lambda _s: stamps.append(time.perf_counter()))
+    dts = np.diff(np.asarray(stamps)) * 1e6
+    return {"mean_us": round(float(dts.mean()), 1), "median_us": round(float(np.median(dts)), 1),
+            "p99_us": round(float(np.percentile(dts, 99)), 1), "max_us": round(float(dts.max()), 1),
+            "steps": res.steps, "outcome": res.outcome}
 
-        orig_act = EbapfController.act
 
-        def act(self, obs):
-            t0 = time.perf_counter()
-            out = orig_act(self, obs)
-            timers.t["act"] += time.perf_counter() - t0
-            return out
-
-        EbapfController.act = act
-        try:
-            _, _, res = run_timed(world, steps)
-        finally:
-            EbapfController.act = orig_act
-    finally:
-        episode_mod.Simulation, episode_mod.RangeSensor, episode_mod.OccupancyGrid = saved
-        PotentialField.sample = orig_sample
+def breakdown(world: WorldSpec, steps: int, controller: str = "ebapf") -> dict[str, float]:
+    """Per-step cost of each phase (us): the episode's own phase timer, and the field inside the controller."""
+    timer = PhaseTimer()
+    timer.seconds["field"] = 0.0
+    res = run_episode(world, timed_controller(controller, timer), seed=0, max_steps=steps, timer=timer)
     n = max(res.steps, 1)
-    t = timers.t
-    parts = {k: t[k] / n * 1e6 for k in PARTS}
-    parts["control"] = max(0.0, (t["act"] - t["field"]) / n * 1e6)
-    return parts
+    t = timer.seconds
+    parts = {"physics": t["physics"], "sensing": t["sensing"], "mapping": t["mapping"], "field": t["field"],
+             "control": max(0.0, t["control"] - t["field"])}
+    return {k: v / n * 1e6 for k, v in parts.items()}
 
 
 def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
@@ -175,7 +135,7 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
         def end(self, result, events):
             pass
 
-    episode_mod.run_episode(world, ctrl, seed=0, max_steps=steps, recorder=Keep(), compute_optimal=False)
+    run_episode(world, ctrl, seed=0, max_steps=steps, recorder=Keep())
     grid = seen["grid"]
     goal = np.array(world.goal.position)
     times = []
@@ -193,10 +153,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000, help="control steps per episode")
     ap.add_argument("--repeats", type=int, default=3, help="episodes per figure (median)")
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
+    ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
+    ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
+    ap.add_argument("--controllers", default="apf,ebapf,ebapf_plus", help="with --world: controllers to time")
     args = ap.parse_args()
+    if args.world is not None:
+        world_report(args)
+        return
 
-    small = clutter_world(20.0, 50)
-    big = clutter_world(100.0, 1250)
+    small = clutter_world(20.0, 50, rays=args.rays)
+    big = clutter_world(100.0, 1250, rays=args.rays)
     run_timed(small, 200)  # warm-up (imports, caches)
     small_runs = [run_timed(small, args.steps) for _ in range(args.repeats)]
     big_runs = [run_timed(big, args.steps) for _ in range(args.repeats)]
@@ -213,6 +179,7 @@ def main() -> None:
         "parts_us": {k: round(v, 1) for k, v in parts.items()},
         "big_parts_us": {k: round(v, 1) for k, v in big_parts.items()},
         "steps": args.steps,
+        "rays": args.rays,
         "small_world": {"obstacles": len(small.obstacles), "edges": int(small.edges().shape[0]), "cells": 200 * 200,
                         "episode_steps": small_runs[0][2].steps},
         "big_world": {"obstacles": len(big.obstacles), "edges": int(big.edges().shape[0]), "cells": 1000 * 1000,
@@ -235,7 +202,7 @@ def main() -> None:
         print(json.dumps(out))
         return
     sw = out["small_world"]
-    print(f"20 m world ({sw['obstacles']} obstacles, {sw['edges']} edges, 200x200 cells)")
+    print(f"20 m world ({sw['obstacles']} obstacles, {sw['edges']} edges, 200x200 cells, {args.rays} rays)")
     print(f"  median step: {out['step_us']:.1f} us")
     for k in PARTS:
         print(f"    {k:8s} {out['parts_us'][k]:7.1f} us")
@@ -247,6 +214,29 @@ def main() -> None:
     print(f"  whole field image once: {out['big_full_field_us']:.0f} us")
     if args.record:
         print(f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f}, file {out['record_mb']:.1f} MB")
+
+
+def world_report(args: argparse.Namespace) -> None:
+    try:
+        world = load_world(args.world)
+    except WorldError as exc:
+        raise SystemExit(str(exc)) from None
+    run_timed(world, 100)  # warm-up
+    out: dict[str, object] = {"world": world.name, "edges": int(world.edges().shape[0]), "steps": args.steps,
+                              "size_m": [world.width, world.height]}
+    for name in [c for c in args.controllers.split(",") if c]:
+        stats = step_stats(world, args.steps, name)
+        stats["parts_us"] = {k: round(v, 1) for k, v in breakdown(world, args.steps, name).items()}
+        out[name] = stats
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"{world.name}: {world.width:g} x {world.height:g} m, {out['edges']} edges, {args.steps} steps")
+    for name in [c for c in args.controllers.split(",") if c]:
+        st = out[name]
+        parts = "  ".join(f"{k} {v:.0f}" for k, v in st["parts_us"].items())
+        print(f"  {name:12s} mean {st['mean_us']:7.1f}  median {st['median_us']:7.1f}  p99 {st['p99_us']:8.1f}  "
+              f"max {st['max_us']:8.0f} us   ({parts})")
 
 
 if __name__ == "__main__":
