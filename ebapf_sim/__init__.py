@@ -17,7 +17,7 @@ from importlib.metadata import PackageNotFoundError, version
 from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_controller, register
 from ebapf_sim.episode import Episode, EpisodeResult, PhaseTimer, StepResult, run_episode
 from ebapf_sim.params import SimParams
-from ebapf_sim.types import Command, ControlTrace, Controller, Event, Observation, TaskInfo, Viz
+from ebapf_sim.types import Command, Controller, ControlTrace, Event, Observation, TaskInfo, Viz
 from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict
 
 try:

@@ -19,13 +19,13 @@ import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.params import SIM_KEYS, SimParams, split_params, sim_params
+from ebapf_sim.params import SIM_KEYS, SimParams, sim_params, split_params
 from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor, Scan
 from ebapf_sim.types import (
     Command,
-    ControlTrace,
     Controller,
+    ControlTrace,
     Event,
     Observation,
     Recorder,
