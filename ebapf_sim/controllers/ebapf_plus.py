@@ -70,8 +70,9 @@ repulsion, paper sources, minima bumps and, in follow mode, the hold potential c
 distance transform of the whole known grid (the controller uses the followed side only; the vortex has
 no potential and is not shown).
 
-``ControlTrace.extra`` keys (``viz`` is drawn by the recorder: ``/controller/minima`` (circles of the
-remembered minima), ``/controller/stuck_point``, ``/controller/followed_point``, ``/controller/mode``):
+``ControlTrace.viz`` is drawn by the recorder: ``/controller/minima`` (circles of the remembered
+minima), ``/controller/stuck_point``, ``/controller/followed_point``, ``/controller/mode``.
+``ControlTrace.extra`` keys:
 
 * ``mode``: ``"descent"`` or ``"follow"``.
 * ``minima``: ``((x, y, radius_m, visits), ...)`` the remembered minima.
@@ -101,7 +102,7 @@ from ebapf_sim.controllers.apf import _xy
 from ebapf_sim.controllers.ebapf import EbapfController, EbapfParams
 from ebapf_sim.field import FieldSample
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo
+from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, Viz
 
 MODES = ("descent", "follow")
 
@@ -740,14 +741,14 @@ class EbapfPlusController(EbapfController):
             "follow_budget_m": self.budget_m, "followed_m": self.followed_m,
             "leave_bound_m": self.leave_bound,
         }
-        extra["viz"] = {  # drawn by the recorder under /controller/NAME (see ebapf_sim.recording)
-            "circles": {"minima": tuple((m.x, m.y, m.radius) for m in self.minima)},
-            "points": {"stuck_point": () if self.stuck_point is None else (tuple(self.stuck_point),),
-                       "followed_point": () if extra["followed_point"] is None else (extra["followed_point"],)},
-            "text": {"mode": self.mode if self.mode != "follow" else
-                     f"follow ({'counter-clockwise' if self.follow_dir > 0 else 'clockwise'})"},
-        }
-        return cmd, dataclasses.replace(trace, extra=extra)
+        viz = Viz(  # drawn by the recorder under /controller/NAME (see ebapf_sim.recording)
+            circles=(("minima", tuple((m.x, m.y, m.radius) for m in self.minima)),),
+            points=(("stuck_point", () if self.stuck_point is None else (tuple(self.stuck_point),)),
+                    ("followed_point", () if extra["followed_point"] is None else (extra["followed_point"],))),
+            text=(("mode", self.mode if self.mode != "follow" else
+                   f"follow ({'counter-clockwise' if self.follow_dir > 0 else 'clockwise'})"),),
+        )
+        return cmd, dataclasses.replace(trace, extra=extra, viz=viz)
 
     def field_image(self, obs: Observation) -> FieldImage:
         """The conservative part of the field used (see the module docstring), at cell centres."""

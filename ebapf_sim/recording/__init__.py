@@ -50,9 +50,9 @@ path                            content                                         
 ``/sources``                    Points2D, the active virtual sources                   on change [2]
 ``/sources/radius``             Ellipses2D, the circle of radius R round each spawn    on change [2]
                                 point (cleared with ``Clear(recursive=True)``)
-``/controller/NAME``            a controller's own state from ``ControlTrace.extra``   on change
-                                ``["viz"]``: circles (Ellipses2D), points (Points2D),
-                                text (TextDocument); e.g. ``ebapf_plus``'s
+``/controller/NAME``            a controller's own drawings, ``ControlTrace.viz`` (a   on change
+                                :class:`~ebapf_sim.types.Viz`): circles (Ellipses2D),
+                                points (Points2D), text (TextDocument); e.g. ``ebapf_plus``'s
                                 ``/controller/minima``, ``/controller/followed_point``
 ``/events``                     TextLog (+ a ``kind`` component), one row per Event    on event
 ==============================  =====================================================  =============

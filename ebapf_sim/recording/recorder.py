@@ -46,7 +46,7 @@ from ebapf_sim.recording.style import (
     entity_path,
     join_path,
 )
-from ebapf_sim.types import Event, FieldImage, StepRecord, VirtualSource
+from ebapf_sim.types import Event, FieldImage, StepRecord, VirtualSource, Viz
 
 APP_ID = "ebapf_sim"
 FLUSH_NUM_ROWS = 256
@@ -238,9 +238,8 @@ class RerunRecorder:
             self._log_sources(rec.step, rec.time_s, rec.trace.sources)
         for event in rec.trace.events:
             self._log_event(event, rec.time_s)
-        viz = rec.trace.extra.get("viz") if rec.trace.extra else None
-        if viz:
-            self._log_viz(rec.step, rec.time_s, viz)
+        if rec.trace.viz is not None:
+            self._log_viz(rec.step, rec.time_s, rec.trace.viz)
         assert self._buf is not None
         self._buf.append(rec, self._surface_z(rec.position))
         if self._buf.full:
@@ -399,15 +398,15 @@ class RerunRecorder:
             centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources],
             line_radii=0.015, colors=[C_SOURCE], draw_order=35))
 
-    def _log_viz(self, step: int, time_s: float, viz: dict[str, Any]) -> None:
-        """Log a controller's own state (``ControlTrace.extra["viz"]``) under ``/controller/NAME``.
+    def _log_viz(self, step: int, time_s: float, viz: Viz) -> None:
+        """Log a controller's own drawings (``ControlTrace.viz``) under ``/controller/NAME``.
 
-        ``viz`` maps ``"circles"`` to ``{name: ((x, y, r), ...)}``, ``"points"`` to
-        ``{name: ((x, y), ...)}`` and ``"text"`` to ``{name: str}``; each entity is logged only when
-        its value changes, and cleared when it becomes empty.
+        Circles become ``Ellipses2D``, points ``Points2D`` (labelled with the name), text a
+        ``TextDocument``. Each entity is logged only when its value changes, and cleared when it
+        becomes empty.
         """
-        for kind, items in viz.items():
-            for name, value in items.items():
+        for kind, entries in (("circles", viz.circles), ("points", viz.points), ("text", viz.text)):
+            for name, value in entries:
                 key = (kind, name)
                 if self._viz_last.get(key) == value:
                     continue
@@ -423,7 +422,7 @@ class RerunRecorder:
                 elif kind == "points":
                     self._stream.log(path, rr.Points2D(np.asarray(value, float).reshape(-1, 2), radii=0.1,
                                                        colors=[C_CONTROLLER], labels=[name], draw_order=34))
-                elif kind == "text":
+                else:
                     self._stream.log(path, rr.TextDocument(str(value)))
 
     def _log_event(self, event: Event, time_s: float) -> None:

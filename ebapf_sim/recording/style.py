@@ -41,7 +41,7 @@ METRICS = ("distance_to_goal", "speed", "force", "clearance")
 METRIC_LABELS = {"distance_to_goal": "distance to goal (m)", "speed": "speed (m/s)", "force": "|F| (N)",
                  "clearance": "clearance (m)"}
 FORCES = ("f_att", "f_rep", "f_src", "f_total")
-C_CONTROLLER = (80, 200, 255, 255)  # controller-specific state (``ControlTrace.extra["viz"]``)
+C_CONTROLLER = (80, 200, 255, 255)  # a controller's own drawings (``ControlTrace.viz``)
 FLIPPED = ("world", "map", "field", "robot", "sources", "controller")
 
 # Colours (RGBA).
