@@ -457,3 +457,138 @@ def test_dataclasses_are_frozen_and_hashable():
     world = world_from_dict(patched({}))
     assert all(isinstance(o.vertices, tuple) and isinstance(o.vertices[0], tuple) for o in world.obstacles)
     assert {world: 1}[world_from_dict(patched({}))] == 1
+
+
+# --- polygons with holes -------------------------------------------------------------------------------
+
+# A 1 m thick square wall region [1, 9]² enclosing a 6 x 6 m room [2, 8]² (the hole), in a 10 x 10 m world.
+SHELL = [[1, 1], [9, 1], [9, 9], [1, 9]]
+ROOM = [[2, 2], [2, 8], [8, 8], [8, 2]]  # clockwise, as stored
+
+
+def walled(holes=(ROOM,), *, start=(5.0, 5.0), goal=(7.0, 7.0), **extra) -> dict:
+    obstacle = {"polygon": SHELL, "holes": holes if isinstance(holes, str) else [list(h) for h in holes], **extra}
+    return {"name": "room", "bounds": [0.0, 0.0, 10.0, 10.0], "robot": {"start": list(start), "radius": 0.25},
+            "goal": {"position": list(goal)}, "obstacles": [obstacle]}
+
+
+def test_hole_is_stored_clockwise_and_becomes_an_interior():
+    ccw_room = [[2, 2], [8, 2], [8, 8], [2, 8]]
+    world = world_from_dict(walled([ccw_room]))
+    (obstacle,) = world.obstacles
+    assert obstacle.vertices == ((1.0, 1.0), (9.0, 1.0), (9.0, 9.0), (1.0, 9.0))
+    assert obstacle.holes == (((2.0, 2.0), (2.0, 8.0), (8.0, 8.0), (8.0, 2.0)),)  # reversed, first vertex kept
+    assert obstacle.rings == (obstacle.vertices, obstacle.holes[0])
+    (poly,) = world.obstacle_polygons()
+    assert poly.area == 8 * 8 - 6 * 6
+    assert len(poly.interiors) == 1
+    assert poly.exterior.is_ccw
+    assert not poly.interiors[0].is_ccw
+
+
+def test_edges_include_every_hole_ring_after_its_outer_ring():
+    world = world_from_dict(walled())
+    edges = world.edges()
+    assert edges.shape == (4 + 4 + 4, 2, 2)
+    np.testing.assert_array_equal(edges[4:8], [[[2, 2], [2, 8]], [[2, 8], [8, 8]], [[8, 8], [8, 2]],
+                                               [[8, 2], [2, 2]]])
+    np.testing.assert_array_equal(edges[8:], [[[0, 0], [10, 0]], [[10, 0], [10, 10]], [[10, 10], [0, 10]],
+                                              [[0, 10], [0, 0]]])
+
+
+@pytest.mark.parametrize(("point", "expected"), [
+    ((5.0, 5.0), 3.0 - 0.25),     # the room's centre: 3 m from every wall of the hole
+    ((3.0, 5.0), 1.0 - 0.25),     # 1 m from the room's left wall
+    ((1.5, 5.0), -(0.5 + 0.25)),  # in the wall region's material
+    ((2.0, 5.0), -0.25),          # on the hole's ring
+    ((0.5, 5.0), 0.5 - 0.25),     # outside the wall region, 0.5 m from the border and from the shell
+])
+def test_clearance_inside_and_around_a_hole(point, expected):
+    assert world_from_dict(walled()).clearance(point) == pytest.approx(expected)
+
+
+def test_start_and_goal_may_be_in_a_hole_or_outside_the_shell():
+    world = world_from_dict(walled(start=(5.0, 5.0), goal=(0.5, 0.5)))
+    assert world.clearance(world.goal.position) == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize(("changes", "key", "fragment"), [
+    ({"start": (1.5, 5.0)}, "robot.start", "inside obstacles[0]"),
+    ({"goal": (2.1, 5.0)}, "goal.position", "too close to obstacles[0] (clearance -0.15 m < 0)"),
+])
+def test_start_or_goal_in_the_material_or_against_a_hole_wall(changes, key, fragment):
+    with pytest.raises(WorldError) as info:
+        world_from_dict(walled(**changes), source="w")
+    assert (info.value.key, info.value.message) == (key, fragment)
+
+
+def test_holes_round_trip_through_to_toml(tmp_path):
+    second = [[8.5, 1.5], [8.5, 1.8], [8.8, 1.8], [8.8, 1.5]]  # a second small hole in the wall material
+    world = world_from_dict(walled([ROOM, second]), source="mem")
+    text = world.to_toml()
+    assert "holes = [\n  [[2.0, 2.0], [2.0, 8.0], [8.0, 8.0], [8.0, 2.0]],\n" in text
+    again = load_world(write(tmp_path, text))
+    assert dataclasses.replace(again, source="mem") == world
+    assert again.obstacles[0].holes == world.obstacles[0].holes
+
+
+def test_holes_may_touch_each_other_at_a_point():
+    left = [[2, 2], [2, 8], [5, 8], [5, 2]]
+    right = [[5, 8], [8, 8], [8, 2], [5, 2]]  # shares the segment x = 5: not allowed
+    touching = [[5, 8], [8, 8], [8, 5]]       # meets `left` only at (5, 8)
+    world = world_from_dict(walled([left, touching], start=(3.0, 5.0)))
+    assert len(world.obstacles[0].holes) == 2
+    with pytest.raises(WorldError, match=r"obstacles\[0\]\.holes\[1\]: touches holes\[0\] along a segment"):
+        world_from_dict(walled([left, right], start=(3.0, 5.0)))
+
+
+@pytest.mark.parametrize(("holes", "key", "fragment"), [
+    ("room", "obstacles[0].holes", "expected a list of rings, got string"),
+    ([[[2, 2], [8, 2]]], "obstacles[0].holes[0]", "needs at least 3 distinct vertices, got 2"),
+    ([[[2, 2], [8, 8], [8, 2], [2, 8]]], "obstacles[0].holes[0]", "self-intersecting"),
+    ([[[2, 2], [3, 3], [4, 4]]], "obstacles[0].holes[0]", "zero area"),
+    ([[[2, 2], [2, "8"], [8, 8]]], "obstacles[0].holes[0]", "vertex 1: expected a list of 2 numbers"),
+    ([[[0.5, 2], [0.5, 8], [8, 8], [8, 2]]], "obstacles[0].holes[0]", "not inside the polygon"),
+    ([[[1, 2], [1, 8], [8, 8], [8, 2]]], "obstacles[0].holes[0]", "touches the outer ring"),
+    ([ROOM, [[3, 3], [3, 4], [4, 4], [4, 3]]], "obstacles[0].holes[1]", "overlaps holes[0]"),
+    ([ROOM, [[12, 3], [12, 4], [13, 4]]], "obstacles[0].holes[1]", "outside the bounds"),
+])
+def test_bad_hole(holes, key, fragment):
+    with pytest.raises(WorldError) as info:
+        world_from_dict(walled(holes, start=(0.5, 0.5), goal=(9.5, 9.5)), source="w.toml")
+    text = str(info.value)
+    assert text.startswith(f"w.toml: {key}: "), text
+    assert fragment in text, text
+    assert "\n" not in text
+
+
+def test_holes_only_with_a_polygon():
+    data = walled()
+    data["obstacles"].append({"circle": {"center": [0.5, 9.5], "radius": 0.2}, "holes": []})
+    with pytest.raises(WorldError, match=r"^w: obstacles\[1\]\.holes: only allowed with 'polygon'$"):
+        world_from_dict(data, source="w")
+
+
+def test_physics_and_sensor_see_the_hole_walls():
+    from ebapf_sim.physics import Simulation
+    from ebapf_sim.sensors import RangeSensor
+
+    world = world_from_dict(walled())
+    sensor = RangeSensor(rays=4, range_m=5.0, fov_deg=360.0, noise_std_m=0.0, edges=world.edges(),
+                         bounds=world.bounds)
+    scan = sensor.scan(np.array([5.0, 5.0]), 0.0)
+    np.testing.assert_allclose(scan.ranges, 3.0)  # the room's walls, not the shell 4 m away
+    assert scan.hit.all()
+    sim = Simulation(world, dt=0.05, substeps=10)
+    for _ in range(200):  # push right for 10 s at up to 1 m/s: the room's wall at x = 8 stops the disc
+        sim.step(np.array([10.0, 0.0]))
+    assert sim.contacts == 1
+    assert 8.0 - 0.25 - 0.02 < sim.position[0] <= 8.0 - 0.25 + 0.02
+    assert sim.position[1] == pytest.approx(5.0)
+
+
+def test_optimal_path_sees_the_room():
+    from ebapf_sim.optimal import optimal_length
+
+    assert optimal_length(world_from_dict(walled(start=(3.0, 5.0), goal=(7.0, 5.0)))) == pytest.approx(4.0)
+    assert optimal_length(world_from_dict(walled(start=(5.0, 5.0), goal=(0.5, 0.5)))) is None

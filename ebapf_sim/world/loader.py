@@ -1,171 +1,37 @@
-"""World files: frozen scenario records and their strict TOML loader.
+"""The strict world-file loader: ``worlds/NAME.toml`` (or a parsed dict) to a :class:`WorldSpec`.
 
-A world is a rectangle (whose border is a wall), polygonal obstacles (possibly concave, never
-convex-hulled), a robot start and a goal. ``load_world`` turns a ``worlds/NAME.toml`` file into a
-:class:`WorldSpec`; anything malformed raises exactly one :class:`WorldError` whose text is one line,
-``FILE: key.path: what is wrong``. Nothing here imports pymunk or rerun.
+Anything malformed raises exactly one :class:`WorldError` whose text is one line,
+``FILE: key.path: what is wrong``. The file format is described in the README ("World files").
 """
 
 from __future__ import annotations
 
-import difflib
-import functools
 import math
 import os
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import shapely
 from shapely.validation import explain_validity
 
-CIRCLE_SEGMENTS = 32
-"""Number of vertices of the regular polygon a ``circle`` obstacle becomes."""
+from ebapf_sim.validate import did_you_mean
+from ebapf_sim.world.spec import (
+    CIRCLE_SEGMENTS,
+    EPS_M,
+    GoalSpec,
+    ObstacleSpec,
+    RobotSpec,
+    SensorSpec,
+    WorldError,
+    WorldSpec,
+    distances,
+    in_bounds,
+)
 
-_EPS = 1e-9  # metres: slack for "on the border" / "just touching" comparisons
+__all__ = ["FILE_KEYS", "load_world", "world_from_dict"]
 
-
-class WorldError(ValueError):
-    """A malformed world file or dict.
-
-    Attributes:
-        source: file path (or ``"<memory>"``) the world came from.
-        key: dotted key path of the offending value (``robot.start``, ``obstacles[2].polygon``), or
-            ``file`` / ``toml`` for problems with the file itself.
-        message: what is wrong, one line.
-    """
-
-    def __init__(self, source: str, key: str, message: str):
-        super().__init__(source, key, message)
-        self.source = source
-        self.key = key
-        self.message = " ".join(message.splitlines())
-
-    def __str__(self) -> str:
-        return f"{self.source}: {self.key}: {self.message}"
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class RobotSpec:
-    """The circular robot: start position (m), size, mass (kg), limits and initial heading (deg)."""
-
-    start: tuple[float, float]
-    radius_m: float = 0.25
-    mass_kg: float = 1.0
-    max_speed_mps: float = 1.0
-    max_force_n: float = 10.0
-    heading_deg: float = 0.0
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SensorSpec:
-    """The range sensor: number of rays, range (m), field of view (deg) and range noise (m)."""
-
-    rays: int = 36
-    range_m: float = 3.0
-    fov_deg: float = 360.0
-    noise_std_m: float = 0.0
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class GoalSpec:
-    """The goal position (m) and how close the robot centre must get to it (m)."""
-
-    position: tuple[float, float]
-    tolerance_m: float = 0.3
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ObstacleSpec:
-    """A simple polygon: CCW vertices, not closed (the first vertex is not repeated), may be concave.
-
-    ``kind`` is ``"circle"`` for the regular polygon made from a ``circle`` shorthand, else ``"polygon"``.
-    """
-
-    vertices: tuple[tuple[float, float], ...]
-    kind: str = "polygon"
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class WorldSpec:
-    """A validated scenario. Build one with :func:`load_world` or :func:`world_from_dict`.
-
-    ``bounds`` is ``(xmin, ymin, xmax, ymax)`` in metres; ``controller`` holds the optional
-    ``[controller]`` overrides as sorted ``(name, value)`` pairs.
-    """
-
-    name: str
-    description: str = ""
-    bounds: tuple[float, float, float, float]
-    robot: RobotSpec
-    sensor: SensorSpec = SensorSpec()
-    goal: GoalSpec
-    obstacles: tuple[ObstacleSpec, ...] = ()
-    controller: tuple[tuple[str, float | int | str | bool], ...] = ()
-    source: str = "<memory>"
-
-    @property
-    def width(self) -> float:
-        """Extent of the bounds along x (m)."""
-        return self.bounds[2] - self.bounds[0]
-
-    @property
-    def height(self) -> float:
-        """Extent of the bounds along y (m)."""
-        return self.bounds[3] - self.bounds[1]
-
-    def edges(self) -> np.ndarray:
-        """All wall segments.
-
-        Returns:
-            float64 array of shape ``(E, 2, 2)``: every obstacle edge ``a -> b`` (each polygon closed),
-            then the 4 border edges (bottom, right, top, left; CCW).
-        """
-        return _geometry(self)[0].copy()
-
-    def obstacle_polygons(self) -> list[shapely.Polygon]:
-        """The obstacles as shapely polygons, in file order."""
-        return [shapely.Polygon(o.vertices) for o in self.obstacles]
-
-    def clearance(self, point: tuple[float, float] | np.ndarray) -> float:
-        """Free distance between a robot disc centred at ``point`` and the nearest wall.
-
-        Args:
-            point: robot centre ``(x, y)`` in metres.
-
-        Returns:
-            Distance to the nearest obstacle boundary or border minus the robot radius; a point inside
-            an obstacle or outside the bounds gets ``-(distance + radius)``.
-        """
-        dist, _, _, inside = _distances(self, point)
-        blocked = bool(inside.any()) or not _in_bounds(self.bounds, point)
-        radius = self.robot.radius_m
-        return -(dist + radius) if blocked else dist - radius
-
-    def controller_params(self) -> dict[str, float | int | str | bool]:
-        """The ``[controller]`` overrides as a fresh dict."""
-        return dict(self.controller)
-
-    def to_toml(self) -> str:
-        """Serialise to a world file that :func:`load_world` reads back to an equal spec (bar ``source``).
-
-        Circle obstacles are written as their polygon plus ``kind = "circle"`` so they round-trip exactly.
-        """
-        out = [f"name = {_toml_value(self.name)}", f"description = {_toml_value(self.description)}",
-               f"bounds = {_toml_value(self.bounds)}"]
-        for table, spec, obj in (("robot", _ROBOT, self.robot), ("sensor", _SENSOR, self.sensor),
-                                 ("goal", _GOAL, self.goal)):
-            out += ["", f"[{table}]"]
-            out += [f"{key} = {_toml_value(getattr(obj, attr))}" for key, (attr, _) in spec.items()]
-        if self.controller:
-            out += ["", "[controller]"]
-            out += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self.controller]
-        for obstacle in self.obstacles:
-            out += ["", "[[obstacles]]", f"polygon = {_toml_value(obstacle.vertices)}"]
-            if obstacle.kind != "polygon":
-                out.append(f"kind = {_toml_value(obstacle.kind)}")
-        return "\n".join(out) + "\n"
+_AREA_EPS = 1e-12  # m²: a ring enclosing less than this has zero area
 
 
 def load_world(path: str | os.PathLike) -> WorldSpec:
@@ -221,9 +87,6 @@ def world_from_dict(data: dict, *, source: str = "<memory>") -> WorldSpec:
         return _parse(data, source)
     except _Invalid as exc:
         raise WorldError(source, exc.key, exc.message) from None
-
-
-# --- validation ------------------------------------------------------------------------------------
 
 
 class _Invalid(Exception):
@@ -315,9 +178,7 @@ def _table(value: object, key: str, allowed, required=()) -> dict:
         raise _Invalid(key, f"expected a table, got {_describe(value)}")
     for name in value:
         if name not in allowed:
-            close = difflib.get_close_matches(name, list(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise _Invalid(_join(key, name), f"unknown key {name!r}{hint}")
+            raise _Invalid(_join(key, name), f"unknown key {name!r}{did_you_mean(name, allowed)}")
     for name in required:
         if name not in value:
             raise _Invalid(_join(key, name), "missing required key")
@@ -342,6 +203,11 @@ _SENSOR = {"rays": ("rays", _count), "range": ("range_m", _positive), "fov_deg":
            "noise_std": ("noise_std_m", _non_negative)}
 _GOAL = {"position": ("position", _pair), "tolerance": ("tolerance_m", _positive)}
 _TOP = ("name", "description", "bounds", "robot", "sensor", "goal", "obstacles", "controller")
+
+FILE_KEYS: dict[str, tuple[tuple[str, str], ...]] = {
+    table: tuple((key, attr) for key, (attr, _) in spec.items())
+    for table, spec in (("robot", _ROBOT), ("sensor", _SENSOR), ("goal", _GOAL))}
+"""Per table (``robot``, ``sensor``, ``goal``): the ``(file key, attribute)`` pairs, in file order."""
 
 
 def _parse(data: object, source: str) -> WorldSpec:
@@ -385,29 +251,34 @@ def _controller(value: object) -> tuple[tuple[str, float | int | str | bool], ..
 
 
 def _obstacle(value: object, key: str, bounds) -> ObstacleSpec:
-    table = _table(value, key, ("polygon", "circle", "kind"))
+    table = _table(value, key, ("polygon", "holes", "circle", "kind"))
     if ("polygon" in table) == ("circle" in table):
         raise _Invalid(key, "expected exactly one of 'polygon' or 'circle'")
     if "circle" in table:
-        if "kind" in table:
-            raise _Invalid(f"{key}.kind", "only allowed with 'polygon'")
+        for extra in ("kind", "holes"):
+            if extra in table:
+                raise _Invalid(f"{key}.{extra}", "only allowed with 'polygon'")
         circle = _table(table["circle"], f"{key}.circle", ("center", "radius"), ("center", "radius"))
         center = _pair(circle["center"], f"{key}.circle.center")
         radius = _positive(circle["radius"], f"{key}.circle.radius")
         vertices = _circle_vertices(center, radius)
-        if not all(_in_bounds(bounds, v) for v in vertices):
+        if not all(in_bounds(bounds, v) for v in vertices):
             raise _Invalid(f"{key}.circle", f"outside the bounds {_fmt(bounds)}")
         return ObstacleSpec(vertices=vertices, kind="circle")
     kind = table.get("kind", "polygon")
     if kind not in ("polygon", "circle"):
         raise _Invalid(f"{key}.kind", f"expected 'polygon' or 'circle', got {_describe(kind)}")
-    vertices = _polygon(table["polygon"], f"{key}.polygon", bounds)
+    vertices = _ring(table["polygon"], f"{key}.polygon", bounds, ccw=True)
     if kind == "circle" and not _is_regular(vertices):
         raise _Invalid(f"{key}.kind", f"'circle' needs the {CIRCLE_SEGMENTS} vertices of a regular polygon")
-    return ObstacleSpec(vertices=vertices, kind=kind)
+    holes = _holes(table.get("holes", []), f"{key}.holes", vertices, bounds)
+    if holes and kind == "circle":
+        raise _Invalid(f"{key}.holes", "not allowed with kind = 'circle'")
+    return ObstacleSpec(vertices=vertices, holes=holes, kind=kind)
 
 
-def _polygon(value: object, key: str, bounds) -> tuple[tuple[float, float], ...]:
+def _ring(value: object, key: str, bounds, *, ccw: bool) -> tuple[tuple[float, float], ...]:
+    """A simple ring of at least 3 distinct vertices in the bounds, oriented CCW (or CW)."""
     if not isinstance(value, list | tuple):
         raise _Invalid(key, f"expected a list of [x, y] vertices, got {_describe(value)}")
     points = [_vector(v, key, 2, f"vertex {i}: ") for i, v in enumerate(value)]
@@ -421,16 +292,53 @@ def _polygon(value: object, key: str, bounds) -> tuple[tuple[float, float], ...]
     if len(points) < 3:
         raise _Invalid(key, f"needs at least 3 distinct vertices, got {len(points)}")
     for i, p in enumerate(points):
-        if not _in_bounds(bounds, p):
+        if not in_bounds(bounds, p):
             raise _Invalid(key, f"vertex {i} {_fmt(p)} is outside the bounds {_fmt(bounds)}")
     polygon = shapely.Polygon(points)
-    if shapely.MultiPoint(points).convex_hull.area <= 1e-12 or (polygon.is_valid and polygon.area <= 1e-12):
+    if shapely.MultiPoint(points).convex_hull.area <= _AREA_EPS or (polygon.is_valid and polygon.area <= _AREA_EPS):
         raise _Invalid(key, "zero area (collinear vertices)")
     if not polygon.is_valid:
         raise _Invalid(key, f"self-intersecting ({explain_validity(polygon)})")
-    if not polygon.exterior.is_ccw:
+    if polygon.exterior.is_ccw != ccw:
         points = [points[0], *points[:0:-1]]  # reverse, keeping the first vertex first
     return tuple(points)
+
+
+def _holes(value: object, key: str, shell_ring, bounds) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Holes of one polygon: simple rings strictly inside the shell, not overlapping one another.
+
+    Rings may touch at isolated points (as in a valid OGC polygon), never along a segment.
+    """
+    if not isinstance(value, list | tuple):
+        raise _Invalid(key, f"expected a list of rings, got {_describe(value)}")
+    shell = shapely.Polygon(shell_ring)
+    rings = []
+    for j, item in enumerate(value):
+        hole_key = f"{key}[{j}]"
+        ring = _ring(item, hole_key, bounds, ccw=False)
+        hole = shapely.Polygon(ring)
+        if not shell.covers(hole):
+            raise _Invalid(hole_key, "not inside the polygon")
+        with_shell = shapely.Polygon(shell_ring, [ring])
+        if not with_shell.is_valid:
+            raise _Invalid(hole_key, f"touches the outer ring ({explain_validity(with_shell)})")
+        rings.append(ring)
+    if len(rings) > 1:
+        polys = [shapely.Polygon(r) for r in rings]
+        tree = shapely.STRtree(polys)
+        a, b = tree.query(polys, predicate="intersects")
+        for i, j in sorted({(int(min(p, q)), int(max(p, q))) for p, q in zip(a, b, strict=True) if p != q},
+                           key=lambda ij: (ij[1], ij[0])):
+            common = polys[i].intersection(polys[j])
+            if common.area > 0.0:
+                raise _Invalid(f"{key}[{j}]", f"overlaps holes[{i}]")
+            if common.length > 0.0:
+                raise _Invalid(f"{key}[{j}]", f"touches holes[{i}] along a segment")
+    if rings:
+        whole = shapely.Polygon(shell_ring, rings)
+        if not whole.is_valid:  # e.g. holes touching in a loop that cuts the polygon in two
+            raise _Invalid(key, f"invalid polygon ({explain_validity(whole)})")
+    return tuple(rings)
 
 
 def _circle_vertices(center: tuple[float, float], radius: float) -> tuple[tuple[float, float], ...]:
@@ -448,87 +356,19 @@ def _is_regular(vertices) -> bool:
 
 
 def _check_placement(world: WorldSpec, point: tuple[float, float], key: str) -> None:
-    """The robot disc at ``point`` must lie inside the bounds and touch no obstacle."""
+    """The robot disc at ``point`` must lie inside the bounds and touch no obstacle (a hole is free)."""
     radius = world.robot.radius_m
-    _, border, obstacle_dist, inside = _distances(world, point)
-    if border - radius < -_EPS:
+    _, border, obstacle_dist, inside = distances(world, point)
+    if border - radius < -EPS_M:
         raise _Invalid(key, f"outside the bounds {_fmt(world.bounds)} (the robot disc of radius {radius:g} m "
                             f"must fit; clearance to the border {border - radius:.3g} m < 0)")
-    for i, (dist, is_inside) in enumerate(zip(obstacle_dist, inside, strict=True)):
-        if is_inside:
+    hit = np.flatnonzero(inside | (obstacle_dist - radius < -EPS_M))
+    if hit.size:
+        i = int(hit[0])
+        if inside[i]:
             raise _Invalid(key, f"inside obstacles[{i}]")
-        if dist - radius < -_EPS:
-            raise _Invalid(key, f"too close to obstacles[{i}] (clearance {dist - radius:.3g} m < 0)")
-
-
-def _in_bounds(bounds, point) -> bool:
-    x, y = float(point[0]), float(point[1])
-    return (bounds[0] - _EPS <= x <= bounds[2] + _EPS) and (bounds[1] - _EPS <= y <= bounds[3] + _EPS)
+        raise _Invalid(key, f"too close to obstacles[{i}] (clearance {obstacle_dist[i] - radius:.3g} m < 0)")
 
 
 def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:g}" for v in values) + "]"
-
-
-# --- geometry ---------------------------------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=64)
-def _geometry(world: WorldSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Edges ``(E, 2, 2)`` and, per edge, the index of its obstacle (-1 for the border)."""
-    xmin, ymin, xmax, ymax = world.bounds
-    corners = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]], dtype=float)
-    rings = [np.asarray(o.vertices, dtype=float) for o in world.obstacles] + [corners]
-    edges = np.concatenate([np.stack([r, np.roll(r, -1, axis=0)], axis=1) for r in rings])
-    owner = np.concatenate([np.full(len(r), i) for i, r in enumerate(rings)])
-    owner[-4:] = -1
-    edges.setflags(write=False)
-    return edges, owner
-
-
-def _distances(world: WorldSpec, point) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """Distances from ``point``: to the nearest edge; to the border, signed (< 0 outside the bounds);
-    per obstacle, to its boundary, and whether the point is inside it (crossing-number test)."""
-    edges, owner = _geometry(world)
-    p = np.asarray(point, dtype=float)
-    a, b = edges[:, 0], edges[:, 1]
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), np.finfo(float).tiny)  # no 0/0 on degenerate edges
-    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / length2, 0.0, 1.0)
-    dist = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
-    n = len(world.obstacles)
-    obstacle_dist = np.full(n, np.inf)
-    np.minimum.at(obstacle_dist, owner[:-4], dist[:-4])
-    straddles = (a[:, 1] > p[1]) != (b[:, 1] > p[1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = a[:, 0] + (p[1] - a[:, 1]) * ab[:, 0] / ab[:, 1]
-    crossings = straddles & (p[0] < x_cross)
-    inside = np.bincount(owner[:-4][crossings[:-4]], minlength=n) % 2 == 1
-    xmin, ymin, xmax, ymax = world.bounds
-    border = float(min(p[0] - xmin, xmax - p[0], p[1] - ymin, ymax - p[1]))
-    return float(dist.min()), border, obstacle_dist, inside
-
-
-# --- TOML writing -------------------------------------------------------------------------------------
-
-
-def _toml_key(key: str) -> str:
-    bare = key and all(c.isascii() and (c.isalnum() or c in "-_") for c in key)
-    return key if bare else _toml_value(key)
-
-
-def _toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest exact repr, valid TOML for finite floats
-    if isinstance(value, str):
-        escapes = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\t": "\\t", "\r": "\\r"}
-        body = "".join(escapes.get(c, f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c)
-                       for c in value)
-        return f'"{body}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
