@@ -3,9 +3,10 @@
 Static obstacles are chains of zero-radius segments along every ring of each polygon, its outer
 ring and each hole (``WorldSpec.edges``), so concave polygons and walled rooms behave exactly as
 drawn (pymunk's ``Poly`` would take their convex hull and fill the holes), plus the four border
-walls. The robot is a dynamic disc with infinite moment (it does not spin), no gravity, no damping. One control step is ``substeps`` fixed pymunk steps; the controller's force is applied on
-every substep and the velocity is clamped to the robot's ``max_speed`` after each substep, so that
-it moves far less than its radius per substep and can never tunnel through a wall.
+walls. The robot is a dynamic disc with infinite moment (it does not spin), no gravity, no damping.
+One control step is ``substeps`` fixed pymunk steps; the controller's force is applied on every
+substep and the velocity is clamped to the robot's ``max_speed`` after each substep, so that it
+moves far less than its radius per substep and can never tunnel through a wall.
 """
 
 from __future__ import annotations
