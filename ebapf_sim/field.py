@@ -51,6 +51,24 @@ class FieldParams:
             raise ValueError("rho_min: must be < rho0")
 
 
+def capped_quadratic(e: float, k: float, e_cap: float, slope: float) -> tuple[float, float]:
+    """``U = 0.5*k*e**2`` up to ``e_cap``, then the line ``0.5*k*e_cap**2 + slope*(e - e_cap)``.
+
+    Returns ``(U, dU/de)``: the pull is ``k*e``, and ``slope`` beyond the cap (the attraction's
+    cone; ``slope = k*e_cap`` makes the gradient continuous).
+    """
+    if e <= e_cap:
+        return 0.5 * k * e * e, k * e
+    return 0.5 * k * e_cap * e_cap + slope * (e - e_cap), slope
+
+
+def capped_quadratic_array(e: np.ndarray, k: float, e_cap: float, slope: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised :func:`capped_quadratic` (the same values, element by element)."""
+    near = e <= e_cap
+    return (np.where(near, 0.5 * k * e * e, 0.5 * k * e_cap * e_cap + slope * (e - e_cap)),
+            np.where(near, k * e, slope))
+
+
 def khatib(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, float]:
     """Khatib potential and its derivative ``dU/drho`` at clearance ``rho``.
 
@@ -122,7 +140,7 @@ class PotentialField:
     """Evaluates the total potential of a known grid, a goal and virtual sources."""
 
     def __init__(self, params: FieldParams, *, robot_radius_m: float, source_fmax: float = math.inf):
-        self.p = params
+        self.params = params
         self.radius = float(robot_radius_m)
         self.source_fmax = float(source_fmax)
         self._search_m = params.rho0 + self.radius
@@ -130,18 +148,19 @@ class PotentialField:
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
         """``(U_att, Fx, Fy)`` at a point."""
-        p = self.p
+        p = self.params
         dx, dy = x - float(goal[0]), y - float(goal[1])
         d = math.hypot(dx, dy)
-        if d <= p.d_max:
-            return 0.5 * p.ka * d * d, -p.ka * dx, -p.ka * dy
-        return 0.5 * p.ka * p.d_max * p.d_max + p.q * (d - p.d_max), -p.q * dx / d, -p.q * dy / d
+        u, du = capped_quadratic(d, p.ka, p.d_max, p.q)
+        if d <= p.d_max:  # du = ka*d: the pull is -ka*(dx, dy), also at the goal itself
+            return u, -p.ka * dx, -p.ka * dy
+        return u, -du * dx / d, -du * dy / d
 
     # -- the whole field at one point -----------------------------------------------------------
     def sample(self, x: float, y: float, grid: OccupancyGrid, goal: np.ndarray,
                sources: tuple[VirtualSource, ...] = ()) -> FieldSample:
         """Potential and force at ``(x, y)``."""
-        p = self.p
+        p = self.params
         ua, fax, fay = self.attractive(x, y, goal)
         cand = grid.window(x, y, self._search_m + grid.cell_m)
         ur = 0.0
@@ -172,7 +191,7 @@ class PotentialField:
         """``(U, Fx, Fy)`` of one virtual source at a point."""
         dx, dy = x - s.position[0], y - s.position[1]
         dist = math.hypot(dx, dy)
-        rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, self.p.rho_min)
+        rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, self.params.rho_min)
         u, du = khatib(dist - self.radius, s.gain, s.influence_m, rho_c)
         if du == 0.0 or dist == 0.0:
             return u, 0.0, 0.0
@@ -194,7 +213,7 @@ class PotentialField:
         The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
         (sources move it, the map does not always change); both are only evaluated within reach.
         """
-        p = self.p
+        p = self.params
         c = grid.cell_m
         st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
         rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
@@ -259,14 +278,13 @@ class PotentialField:
         cached = getattr(self, "_att_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
-        p = self.p
+        p = self.params
         c = grid.cell_m
         X, Y = np.meshgrid(grid.x0 + (cols_f + 0.5) * c, grid.y0 + (rows_f + 0.5) * c)
         dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
-        near = d <= p.d_max
-        u = np.where(near, 0.5 * p.ka * d * d, 0.5 * p.ka * p.d_max**2 + p.q * (d - p.d_max))
-        scale = np.where(near, p.ka, p.q / np.where(d > 0, d, 1.0))
+        u, du = capped_quadratic_array(d, p.ka, p.d_max, p.q)
+        scale = np.where(d <= p.d_max, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
         images = (u, -scale * dx, -scale * dy)
         self._att_cache = (key, images)
         return images

@@ -1,4 +1,4 @@
-"""Plane geometry: angle wrapping and a vectorised ray caster over static segments.
+"""Plane geometry: points as float pairs, angle wrapping, and a vectorised ray caster over static segments.
 
 Pure numpy. The ray caster is the simulator's range sensor kernel; the tests check it against
 pymunk's ``segment_query_first`` on the same segments.
@@ -11,8 +11,13 @@ import math
 import numpy as np
 
 
+def xy(p: np.ndarray | tuple[float, float]) -> tuple[float, float]:
+    """The first two coordinates of a point as a pair of Python floats."""
+    return float(p[0]), float(p[1])
+
+
 def wrap_angle(theta: float | np.ndarray) -> float | np.ndarray:
-    """Wrap radians to ``[-pi, pi)``."""
+    """Wrap radians to ``[-pi, pi)`` (the one angle wrap: scalars and arrays)."""
     return (theta + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -72,52 +77,19 @@ class EdgeIndex:
         return self.a[idx], self.d[idx]
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float,
-             angles: np.ndarray | None = None, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Cast rays from ``origin`` along unit ``dirs`` (N, 2).
+             angles: np.ndarray, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays from ``origin`` along unit ``dirs`` (N, 2) pointing at ``angles``.
 
-        With ``angles`` (the rays' directions in radians, ascending within ``[-pi, pi)``) only the
-        (ray, edge) pairs where the ray lies in the edge's angular interval are intersected.
+        ``angles`` are the rays' directions in radians, ascending within ``[-pi, pi)``; only the
+        (ray, edge) pairs where the ray lies in the edge's angular interval are intersected (see
+        :func:`cast_rays_sorted`, which ``ext`` is passed on to).
 
         Returns:
             ``(ranges, hit)``: distance to the first edge along each ray (``max_range`` on a miss)
             and a boolean hit mask.
         """
         a, d = self.candidates(float(origin[0]), float(origin[1]))
-        if angles is None:
-            return cast_rays(origin, dirs, a, d, max_range)
         return cast_rays_sorted(origin, dirs, angles, a, d, max_range, ext)
-
-
-def cast_rays(origin: np.ndarray, dirs: np.ndarray, a: np.ndarray, d: np.ndarray,
-              max_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """First intersection of rays ``origin + t*dirs[k]``, ``0 <= t <= max_range``, with segments.
-
-    Segments are ``a[e] + s*d[e]``, ``0 <= s <= 1``. Parallel segments never hit.
-
-    Returns:
-        ``(ranges, hit)`` arrays of shape ``(N,)``.
-    """
-    n = dirs.shape[0]
-    if a.shape[0] == 0:
-        return np.full(n, max_range), np.zeros(n, dtype=bool)
-    w = a - origin  # (E, 2)
-    ux = dirs[:, 0:1]
-    uy = dirs[:, 1:2]
-    dx = d[:, 0]
-    dy = d[:, 1]
-    denom = ux * dy - uy * dx  # (N, E)  u x d
-    wxd = w[:, 0] * dy - w[:, 1] * dx  # (E,)   w x d
-    wxu = w[:, 0] * uy - w[:, 1] * ux  # (N, E) w x u
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / denom  # parallel segments give inf/nan, which fail every test below
-        t = wxd * inv
-        s = wxu * inv
-    miss = ~((t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0))
-    t[miss] = np.inf
-    ranges = t.min(axis=1)
-    hit = np.isfinite(ranges)
-    ranges[~hit] = max_range
-    return ranges, hit
 
 
 _TWO_PI = 2.0 * math.pi
@@ -126,7 +98,10 @@ _ANGLE_EPS = 1e-9  # widen each edge's angular interval: the exact s-in-[0, 1] t
 
 def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a: np.ndarray, d: np.ndarray,
                      max_range: float, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`cast_rays` for rays sorted by angle: only pairs whose angles can meet are intersected.
+    """First intersection of rays ``origin + t*dirs[k]``, ``0 <= t <= max_range``, with segments.
+
+    Segments are ``a[e] + s*d[e]``, ``0 <= s <= 1``; parallel segments never hit. The rays are sorted by
+    angle and only pairs whose angles can meet are intersected.
 
     Each edge seen from the origin spans an angular interval shorter than pi; the rays inside it
     are found by binary search over ``angles`` (ascending, in ``[-pi, pi)``), so the work grows with

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ebapf_sim.geometry import EdgeIndex
+from ebapf_sim.geometry import EdgeIndex, wrap_angle
 
 
 def beam_angles(rays: int, fov_deg: float) -> np.ndarray:
@@ -44,10 +44,6 @@ class Scan:
     ranges: np.ndarray
     hit: np.ndarray
     points: np.ndarray
-
-    @property
-    def hit_points(self) -> np.ndarray:
-        return self.points[self.hit]
 
 
 class RangeSensor:
@@ -90,7 +86,7 @@ class RangeSensor:
             return cached[1]
         angles = self.rel_angles + heading_rad
         dirs = np.column_stack([np.cos(angles), np.sin(angles)])
-        wrapped = (angles + math.pi) % (2.0 * math.pi) - math.pi
+        wrapped = wrap_angle(angles)
         order = np.argsort(wrapped, kind="stable")
         srt = wrapped[order]
         ext = np.concatenate([srt, srt + 2.0 * math.pi])

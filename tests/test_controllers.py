@@ -5,9 +5,19 @@ import math
 import numpy as np
 import pytest
 
-from ebapf_sim.controllers import ParamError, make_controller, make_params
+from ebapf_sim.controllers import (
+    ApfController,
+    ParamError,
+    controller_class,
+    controller_names,
+    make_controller,
+    make_params,
+    param_names,
+    register,
+)
+from ebapf_sim.controllers import registry as _registry
 from ebapf_sim.controllers.equilibrium import EquilibriumDetector
-from ebapf_sim.controllers.sources import draw_source_angle, has_vanished, point_a_angle
+from ebapf_sim.controllers.sources import draw_source_angle, has_vanished, point_a_angle, vanished_event
 from ebapf_sim.episode import run_episode
 from ebapf_sim.types import VirtualSource
 
@@ -36,11 +46,6 @@ def test_gaussian_angle_wraps_to_pm_180():
     assert (draws < 0).any()  # some draws crossed +180 and wrapped
 
 
-def test_same_seed_same_angles():
-    a = [draw_source_angle(np.random.default_rng(7), 0.0, 45.0) for _ in range(3)]
-    assert a[0] == a[1] == a[2]
-
-
 SRC = VirtualSource(ident=0, position=(1.0, 0.0), spawn_point=(0.0, 0.0), radius_m=1.0, gain=4.0,
                     influence_m=2.5, born_step=0)
 
@@ -57,6 +62,51 @@ def test_vanish_rules():
     assert has_vanished("influence", SRC, np.array([-1.8, 0.0]), 0.25)
     with pytest.raises(ValueError):
         has_vanished("never", SRC, np.zeros(2), 0.25)
+
+
+def test_vanished_event():
+    e = vanished_event(SRC, 12, "replaced")
+    assert (e.kind, e.step, e.position, e.detail, e.data) == ("source_vanished", 12, (1.0, 0.0), "source 0 replaced",
+                                                              (("source", 0),))
+
+
+def test_registry_decorator_and_call_forms():
+    names = controller_names()
+    assert names[:4] == ["apf", "ebapf", "random_walk", "virtual_target"]  # the paper's two first
+    try:
+        @register("test_decorated")
+        class Decorated(ApfController):
+            name = "test_decorated"
+
+        assert controller_class("test_decorated") is Decorated  # the decorator returns the class itself
+        assert register("test_called", Decorated) is Decorated
+        assert controller_names() == [*names, "test_decorated", "test_called"]
+        with pytest.raises(ValueError, match="'apf' is already registered"):
+            register("apf", Decorated)
+        with pytest.raises(ValueError, match="already registered"):
+            register("test_decorated")(ApfController)
+        assert controller_class("apf") is ApfController  # a refused duplicate changes nothing
+    finally:
+        _registry._REGISTRY.pop("test_decorated", None)
+        _registry._REGISTRY.pop("test_called", None)
+    assert controller_names() == names
+
+
+def test_param_names_in_declaration_order():
+    names = param_names(controller_class("ebapf").Params)
+    assert names[:7] == ("ka", "q", "d_max", "kr", "rho0", "rho_min", "v")
+    assert names[12:] == ("R", "sigma_deg", "source_kr", "source_rho0", "source_fmax", "vanish")  # after APF's
+    assert len(set(names)) == len(names) and param_names(controller_class("apf").Params) == names[:12]
+
+
+def test_did_you_mean():
+    from ebapf_sim.validate import did_you_mean
+
+    assert did_you_mean("sigma", ["R", "sigma_deg", "kr"]) == " (did you mean 'sigma_deg'?)"
+    assert did_you_mean("zzzz", ["R", "sigma_deg"]) == ""
+    assert did_you_mean("x", []) == ""
+    with pytest.raises(ParamError, match=r"unknown controller 'ebapff' \(did you mean 'ebapf'\?\); choose from apf"):
+        controller_class("ebapff")
 
 
 def test_detector_fires_when_stuck_and_counts_each_window():

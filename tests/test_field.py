@@ -1,11 +1,20 @@
 """Field math against analytic values and finite differences."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from ebapf_sim.field import FieldParams, PotentialField, khatib, saturation_clearance
+from ebapf_sim.controllers import ApfParams
+from ebapf_sim.field import (
+    FieldParams,
+    PotentialField,
+    capped_quadratic,
+    capped_quadratic_array,
+    khatib,
+    saturation_clearance,
+)
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import VirtualSource
 
@@ -42,6 +51,30 @@ def test_attraction_capped_beyond_d_max():
     assert np.hypot(*s.f_att) == pytest.approx(P.q)
     np.testing.assert_allclose(s.f_att, [P.q, 0.0])
     assert s.u_att == pytest.approx(0.5 * P.ka * P.d_max**2 + P.q * (7.0 - P.d_max))
+
+
+def test_capped_quadratic_values_and_slopes():
+    assert capped_quadratic(1.5, 2.0, 3.0, 7.0) == (0.5 * 2.0 * 1.5**2, 3.0)  # quadratic: pull k*e
+    assert capped_quadratic(3.0, 2.0, 3.0, 7.0) == (9.0, 6.0)  # the cap itself is still quadratic
+    assert capped_quadratic(5.0, 2.0, 3.0, 7.0) == (9.0 + 7.0 * 2.0, 7.0)  # then a line of the given slope
+    assert capped_quadratic(0.0, 2.0, 3.0, 7.0) == (0.0, 0.0)
+
+
+def test_capped_quadratic_array_equals_the_scalar_bit_for_bit():
+    e = np.random.default_rng(3).uniform(0.0, 6.0, 500)
+    e[:3] = [0.0, 2.0, 2.0 + 1e-12]
+    u, du = capped_quadratic_array(e, P.ka, P.d_max, P.q)
+    for k in range(e.shape[0]):
+        assert (u[k], du[k]) == capped_quadratic(float(e[k]), P.ka, P.d_max, P.q)
+
+
+def test_apf_params_are_field_params_with_the_same_defaults():
+    assert issubclass(ApfParams, FieldParams)
+    names = [f.name for f in dataclasses.fields(FieldParams)]
+    assert [f.name for f in dataclasses.fields(ApfParams)][:len(names)] == names
+    assert all(getattr(ApfParams(), n) == getattr(P, n) for n in names)
+    with pytest.raises(ValueError, match="rho_min"):
+        ApfParams(rho_min=1.5)  # the field's own check runs for the controller's parameters
 
 
 def test_repulsion_khatib_value_and_direction():

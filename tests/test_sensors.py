@@ -98,7 +98,8 @@ def test_noise_is_seeded_and_has_the_right_spread():
 
 
 def test_sorted_kernel_equals_all_pairs_kernel():
-    from ebapf_sim.geometry import cast_rays, cast_rays_sorted
+    from ebapf_sim.geometry import cast_rays_sorted
+    from tests.oracles import cast_rays
 
     rng = np.random.default_rng(9)
     for _ in range(50):

@@ -3,27 +3,26 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from ebapf_sim.controllers.equilibrium import EquilibriumDetector
+from ebapf_sim.controllers.registry import register
 from ebapf_sim.field import IMAGE_SIDE, FieldParams, FieldSample, PotentialField
+from ebapf_sim.geometry import xy
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, VirtualSource
 from ebapf_sim.validate import require_positive
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class ApfParams:
+class ApfParams(FieldParams):
     """Parameters of classical APF (every one settable with ``--set NAME=VALUE``).
 
+    The potential field's own (``ka``, ``q``, ``d_max``, ``kr``, ``rho0``, ``rho_min``: see
+    :class:`~ebapf_sim.field.FieldParams`), then:
+
     Attributes:
-        ka: attractive gain (N/m).
-        q: cap on the attractive force beyond ``d_max`` (N).
-        d_max: distance to the goal beyond which the pull is ``q`` (m).
-        kr: Khatib repulsive gain (N·m).
-        rho0: obstacle influence range, as clearance (m).
-        rho_min: clearance below which the repulsive potential continues linearly (m).
         v: cruise speed the robot tracks along ``-grad U`` (m/s).
         f_sat: field magnitude at which the tracked speed reaches ``v`` (N); weaker fields move
             the robot proportionally slower, so it settles smoothly at an equilibrium.
@@ -33,12 +32,6 @@ class ApfParams:
         max_equilibria: give up after this many detected equilibria (0: never).
     """
 
-    ka: float = 1.0
-    q: float = 2.0
-    d_max: float = 2.0
-    kr: float = 0.5
-    rho0: float = 1.0
-    rho_min: float = 0.02
     v: float = 0.8
     f_sat: float = 1.0
     kv: float = 8.0
@@ -47,18 +40,13 @@ class ApfParams:
     max_equilibria: int = 1
 
     def __post_init__(self) -> None:
-        self.field_params()  # validates the field part
+        FieldParams.__post_init__(self)
         require_positive(self, ("v", "f_sat", "kv", "eq_window_s", "eq_progress_m"))
         if self.max_equilibria < 0:
             raise ValueError("max_equilibria: must be >= 0")
 
-    def field_params(self) -> FieldParams:
-        return FieldParams(ka=self.ka, q=self.q, d_max=self.d_max, kr=self.kr, rho0=self.rho0, rho_min=self.rho_min)
 
-    def as_dict(self) -> dict[str, float | int | str]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
+@register("apf")
 class ApfController:
     """Classical APF on the robot's own map, with motion-based equilibrium detection."""
 
@@ -83,7 +71,7 @@ class ApfController:
         return {"equilibria": self.equilibria, "sources_injected": self.sources_injected}
 
     def _make_field(self, task: TaskInfo) -> PotentialField:
-        return PotentialField(self.params.field_params(), robot_radius_m=task.robot_radius_m)
+        return PotentialField(self.params, robot_radius_m=task.robot_radius_m)
 
     # -- hooks for subclasses -------------------------------------------------------------------
     def active_sources(self) -> tuple[VirtualSource, ...]:
@@ -108,7 +96,7 @@ class ApfController:
         give_up = False
         if eq:
             self.equilibria += 1
-            events.append(Event("equilibrium", obs.step, _xy(obs.position),
+            events.append(Event("equilibrium", obs.step, xy(obs.position),
                                 f"no progress over {self.params.eq_window_s:g} s, |F| = "
                                 f"{float(np.hypot(*sample.f_total)):.3f} N"))
             mx = self.params.max_equilibria
@@ -139,6 +127,3 @@ class ApfController:
     def field_image(self, obs: Observation) -> FieldImage:
         return self.field.image(obs.grid, self.task.goal, self.active_sources(), max_side=IMAGE_SIDE)
 
-
-def _xy(p: np.ndarray) -> tuple[float, float]:
-    return float(p[0]), float(p[1])

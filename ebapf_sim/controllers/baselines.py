@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ebapf_sim.controllers.apf import ApfController, ApfParams, _xy
+from ebapf_sim.controllers.apf import ApfController, ApfParams
+from ebapf_sim.controllers.registry import register
 from ebapf_sim.field import FieldSample
-from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.geometry import xy
 from ebapf_sim.types import Event, Observation, TaskInfo
 from ebapf_sim.validate import require_positive
 
@@ -58,6 +59,7 @@ class RandomWalkParams(ApfParams):
         require_positive(self, ("walk_s", "walk_turn_s", "walk_force"))
 
 
+@register("random_walk")
 class RandomWalkController(ApfController):
     """Classical APF that answers an equilibrium with a burst of random motion."""
 
@@ -82,7 +84,7 @@ class RandomWalkController(ApfController):
             return False
         if obs.step >= self._walk_end:
             self._walk_end = None
-            events.append(Event("walk_ended", obs.step, _xy(obs.position), f"random walk {self.walks} ended"))
+            events.append(Event("walk_ended", obs.step, xy(obs.position), f"random walk {self.walks} ended"))
         elif obs.step >= self._next_turn:
             self._turn(obs.step)
         return False
@@ -91,7 +93,7 @@ class RandomWalkController(ApfController):
         self.walks += 1
         self._walk_end = obs.step + _steps(self.params.walk_s, self.task.dt_s)
         angle = self._turn(obs.step)
-        events.append(Event("walk_started", obs.step, _xy(obs.position),
+        events.append(Event("walk_started", obs.step, xy(obs.position),
                             f"random walk {self.walks} for {self.params.walk_s:g} s, first heading "
                             f"{math.degrees(angle):+.1f} deg", (("angle_deg", math.degrees(angle)),)))
         return True  # the force changes now: have the step re-sample
@@ -138,6 +140,7 @@ class VirtualTargetParams(ApfParams):
             raise ValueError(f"vt_side: must be one of {', '.join(VT_SIDES)} (got {self.vt_side!r})")
 
 
+@register("virtual_target")
 class VirtualTargetController(ApfController):
     """Classical APF that answers an equilibrium by heading for a temporary target to one side."""
 
@@ -154,12 +157,12 @@ class VirtualTargetController(ApfController):
     def before_sample(self, obs: Observation, events: list[Event]) -> bool:
         if self.target is None:
             return False
-        if math.dist(_xy(obs.position), _xy(self.target)) <= self.params.vt_reach_m:
-            events.append(Event("target_reached", obs.step, _xy(obs.position), f"virtual target {self.targets} "
+        if math.dist(xy(obs.position), xy(self.target)) <= self.params.vt_reach_m:
+            events.append(Event("target_reached", obs.step, xy(obs.position), f"virtual target {self.targets} "
                                 "reached"))
             self.target = None
         elif obs.step >= self._deadline:
-            events.append(Event("target_timeout", obs.step, _xy(obs.position), f"virtual target {self.targets} "
+            events.append(Event("target_timeout", obs.step, xy(obs.position), f"virtual target {self.targets} "
                                 f"dropped after {self.params.vt_timeout_s:g} s"))
             self.target = None
         return False
@@ -168,8 +171,8 @@ class VirtualTargetController(ApfController):
         self.target = self.choose_target(obs)
         self.targets += 1
         self._deadline = obs.step + _steps(self.params.vt_timeout_s, self.task.dt_s)
-        tx, ty = _xy(self.target)
-        events.append(Event("target_set", obs.step, _xy(obs.position),
+        tx, ty = xy(self.target)
+        events.append(Event("target_set", obs.step, xy(obs.position),
                             f"virtual target {self.targets} at ({tx:.2f}, {ty:.2f})",
                             (("target_x", tx), ("target_y", ty))))
         return True  # the force changes now: have the step re-sample
@@ -185,8 +188,8 @@ class VirtualTargetController(ApfController):
         left, right = self.side_points(obs.position)
         if self.params.vt_side == "free":
             cap = self.params.vt_offset_m
-            free_l = _free_run(obs.grid, obs.position, left, cap)
-            free_r = _free_run(obs.grid, obs.position, right, cap)
+            free_l = obs.grid.line_clearance(obs.position, left, cap)
+            free_r = obs.grid.line_clearance(obs.position, right, cap)
             if abs(free_l - free_r) > obs.grid.cell_m:
                 return left if free_l > free_r else right
         return left if self.rng.random() < 0.5 else right
@@ -203,13 +206,3 @@ class VirtualTargetController(ApfController):
         lo, hi = np.array([xmin + margin, ymin + margin]), np.array([xmax - margin, ymax - margin])
         return np.clip(pos + side, lo, hi), np.clip(pos - side, lo, hi)
 
-
-def _free_run(grid: OccupancyGrid, start: np.ndarray, end: np.ndarray, cap: float, samples: int = 9) -> float:
-    """The smallest distance from the segment ``start -> end`` to a known obstacle, capped at ``cap``."""
-    pts = grid.occupied_centers
-    if pts.shape[0] == 0:
-        return cap
-    t = np.linspace(0.0, 1.0, samples)[:, None]
-    line = np.asarray(start, dtype=float) * (1.0 - t) + np.asarray(end, dtype=float) * t
-    d2 = ((line[:, None, :] - pts[None, :, :]) ** 2).sum(axis=-1)
-    return min(cap, float(np.sqrt(d2.min())))

@@ -7,9 +7,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ebapf_sim.controllers.apf import ApfController, ApfParams, _xy
-from ebapf_sim.controllers.sources import VANISH_RULES, draw_source_angle, has_vanished, point_a_angle
+from ebapf_sim.controllers.apf import ApfController, ApfParams
+from ebapf_sim.controllers.registry import register
+from ebapf_sim.controllers.sources import (
+    VANISH_RULES,
+    draw_source_angle,
+    has_vanished,
+    point_a_angle,
+    vanished_event,
+)
 from ebapf_sim.field import FieldSample, PotentialField
+from ebapf_sim.geometry import xy
 from ebapf_sim.types import Event, Observation, TaskInfo, VirtualSource
 from ebapf_sim.validate import require_nonnegative, require_positive
 
@@ -46,6 +54,7 @@ class EbapfParams(ApfParams):
             raise ValueError(f"vanish: must be one of {', '.join(VANISH_RULES)} (got {self.vanish!r})")
 
 
+@register("ebapf")
 class EbapfController(ApfController):
     """Classical APF plus the paper's equilibrium-breaking virtual sources."""
 
@@ -63,7 +72,7 @@ class EbapfController(ApfController):
         self._next_id = 0
 
     def _make_field(self, task: TaskInfo) -> PotentialField:
-        return PotentialField(self.params.field_params(), robot_radius_m=task.robot_radius_m,
+        return PotentialField(self.params, robot_radius_m=task.robot_radius_m,
                               source_fmax=self.params.source_fmax)
 
     def active_sources(self) -> tuple[VirtualSource, ...]:
@@ -75,9 +84,8 @@ class EbapfController(ApfController):
         keep = []
         for s in self.sources:
             if has_vanished(self.params.vanish, s, obs.position, self.task.robot_radius_m):
-                events.append(Event("source_vanished", obs.step, s.position,
-                                    f"source {s.ident} vanished ({self.params.vanish} rule) after "
-                                    f"{obs.step - s.born_step} steps", (("source", s.ident),)))
+                events.append(vanished_event(s, obs.step, f"vanished ({self.params.vanish} rule) after "
+                                                          f"{obs.step - s.born_step} steps"))
             else:
                 keep.append(s)
         changed = len(keep) != len(self.sources)
@@ -85,9 +93,8 @@ class EbapfController(ApfController):
         return changed
 
     def on_equilibrium(self, obs: Observation, sample: FieldSample, events: list[Event]) -> bool:
-        for s in self.sources:  # a source that did not break this equilibrium is replaced
-            events.append(Event("source_vanished", obs.step, s.position, f"source {s.ident} replaced",
-                                (("source", s.ident),)))
+        # a source that did not break this equilibrium is replaced
+        events.extend(vanished_event(s, obs.step, "replaced") for s in self.sources)
         self.sources = [self.make_source(obs, sample)]
         s = self.sources[0]
         events.append(Event("source_injected", obs.step, s.position,
@@ -101,14 +108,14 @@ class EbapfController(ApfController):
             return point_a_angle(obs.position, sample.nearest)
         return math.atan2(-float(sample.f_att[1]), -float(sample.f_att[0]))
 
-    def make_source(self, obs: Observation, sample: FieldSample, *, R: float | None = None,
-                    gain: float | None = None) -> VirtualSource:
+    def make_source(self, obs: Observation, sample: FieldSample) -> VirtualSource:
+        """A new source at distance ``R`` from the robot, its angle drawn around point A."""
         p = self.params
-        R = p.R if R is None else R
+        R = p.R
         theta = draw_source_angle(self.rng, self.point_a(obs, sample), p.sigma_deg)
-        x, y = _xy(obs.position)
+        x, y = xy(obs.position)
         src = VirtualSource(ident=self._next_id, position=(x + R * math.cos(theta), y + R * math.sin(theta)),
-                            spawn_point=(x, y), radius_m=R, gain=p.source_kr if gain is None else gain,
+                            spawn_point=(x, y), radius_m=R, gain=p.source_kr,
                             influence_m=p.source_rho0, born_step=obs.step, angle_deg=math.degrees(theta))
         self._next_id += 1
         self.sources_injected += 1

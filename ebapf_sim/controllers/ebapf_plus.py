@@ -98,9 +98,9 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ebapf_sim.controllers.apf import _xy
 from ebapf_sim.controllers.ebapf import EbapfController, EbapfParams
 from ebapf_sim.field import FieldSample
+from ebapf_sim.geometry import xy as _xy
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, Viz
 

@@ -3,38 +3,61 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar, overload
 
-from ebapf_sim.controllers.apf import ApfController
-from ebapf_sim.controllers.ebapf import EbapfController
+from ebapf_sim.validate import did_you_mean
 
 _REGISTRY: dict[str, type] = {}
+
+C = TypeVar("C", bound=type)
 
 
 class ParamError(ValueError):
     """A bad controller name, parameter name or value. ``str()`` is one line for the user."""
 
 
-def register(name: str, cls: type) -> None:
-    """Register a controller class (it needs a ``Params`` frozen dataclass and the Controller methods)."""
-    if name in _REGISTRY:
-        raise ValueError(f"controller {name!r} is already registered")
-    _REGISTRY[name] = cls
+@overload
+def register(name: str) -> Callable[[C], C]: ...
+
+
+@overload
+def register(name: str, cls: C) -> C: ...
+
+
+def register(name: str, cls: type | None = None):
+    """Register a controller class under ``name``; a name already taken raises ``ValueError``.
+
+    Used as a class decorator, ``@register("apf")``, or called, ``register("apf", ApfController)``;
+    both return the class. The class needs a ``Params`` frozen dataclass and the
+    :class:`~ebapf_sim.types.Controller` methods.
+    """
+    def add(c: C) -> C:
+        if name in _REGISTRY:
+            raise ValueError(f"controller {name!r} is already registered")
+        _REGISTRY[name] = c
+        return c
+
+    return add if cls is None else add(cls)
 
 
 def controller_names() -> list[str]:
+    """Registered controller names, in registration order."""
     return list(_REGISTRY)
 
 
 def controller_class(name: str) -> type:
+    """The class registered as ``name`` (``ParamError`` with a suggestion if there is none)."""
     try:
         return _REGISTRY[name]
     except KeyError:
-        close = difflib.get_close_matches(name, _REGISTRY, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ParamError(f"unknown controller {name!r}{hint}; choose from {', '.join(_REGISTRY)}") from None
+        raise ParamError(f"unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; "
+                         f"choose from {', '.join(_REGISTRY)}") from None
+
+
+def param_names(cls: type) -> tuple[str, ...]:
+    """Field names of a parameter dataclass (a controller's ``Params``, ``SimParams``), in order."""
+    return tuple(f.name for f in dataclasses.fields(cls))
 
 
 def _coerce(field: dataclasses.Field, raw: Any, cname: str) -> Any:
@@ -43,8 +66,6 @@ def _coerce(field: dataclasses.Field, raw: Any, cname: str) -> Any:
         if typ == "float" and isinstance(raw, int | float) and not isinstance(raw, bool):
             return float(raw)
         if typ == "int" and isinstance(raw, int) and not isinstance(raw, bool):
-            return raw
-        if typ == "str" and isinstance(raw, str):
             return raw
         if typ == "bool" and isinstance(raw, bool):
             return raw
@@ -72,9 +93,7 @@ def make_params(name: str, overrides: Mapping[str, Any] | None = None):
     kwargs = {}
     for key, raw in (overrides or {}).items():
         if key not in flds:
-            close = difflib.get_close_matches(key, flds, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ParamError(f"{key}: unknown parameter for controller {name!r}{hint}")
+            raise ParamError(f"{key}: unknown parameter for controller {name!r}{did_you_mean(key, flds)}")
         kwargs[key] = _coerce(flds[key], raw, name)
     try:
         return cls.Params(**kwargs)
@@ -86,11 +105,3 @@ def make_controller(name: str, overrides: Mapping[str, Any] | None = None):
     """Build a controller by name with parameter overrides."""
     return controller_class(name)(make_params(name, overrides))
 
-
-register("apf", ApfController)
-register("ebapf", EbapfController)
-
-from ebapf_sim.controllers.baselines import RandomWalkController, VirtualTargetController  # noqa: E402
-
-register("random_walk", RandomWalkController)
-register("virtual_target", VirtualTargetController)

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from ebapf_sim.geometry import wrap_angle
-from ebapf_sim.types import VirtualSource
+from ebapf_sim.types import Event, VirtualSource
 
 VANISH_RULES = ("spawn", "influence", "literal")
 
@@ -48,3 +48,8 @@ def has_vanished(rule: str, source: VirtualSource, robot: np.ndarray, robot_radi
     if rule == "literal":
         return math.hypot(x - source.position[0], y - source.position[1]) > source.radius_m + 1e-9
     raise ValueError(f"vanish: unknown rule {rule!r} (choose from {', '.join(VANISH_RULES)})")
+
+
+def vanished_event(source: VirtualSource, step: int, why: str) -> Event:
+    """The ``source_vanished`` event of ``source`` at ``step``: detail ``"source ID WHY"``."""
+    return Event("source_vanished", step, source.position, f"source {source.ident} {why}", (("source", source.ident),))
