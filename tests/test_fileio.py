@@ -1,0 +1,43 @@
+"""check_writable: every reason a file cannot be written is one line naming the path, and nothing is written."""
+
+import os
+import pathlib
+
+import pytest
+
+from ebapf_sim.fileio import UnwritablePathError, check_writable
+
+
+def refuse_writes_to(monkeypatch, path):
+    """Make ``os.access`` deny writing to ``path`` (root may write anywhere, so chmod alone proves nothing)."""
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if pathlib.Path(p) == path and mode & os.W_OK
+                        else real(p, mode))
+
+
+def test_writable_paths_are_returned_unchanged(tmp_path, monkeypatch):
+    (tmp_path / "old.csv").write_text("kept")
+    assert check_writable(tmp_path / "new.csv") == tmp_path / "new.csv"
+    assert check_writable(str(tmp_path / "old.csv")) == tmp_path / "old.csv"
+    monkeypatch.chdir(tmp_path)
+    assert check_writable("here.csv") == pathlib.Path("here.csv")  # parent "." is the current directory
+    assert check_writable("~x.csv") == pathlib.Path("~x.csv")  # no expansion
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]  # nothing created
+    assert (tmp_path / "old.csv").read_text() == "kept"
+
+
+def test_each_unwritable_path_names_its_reason(tmp_path, monkeypatch):
+    (tmp_path / "file").write_text("")
+    (tmp_path / "ro").mkdir()
+    (tmp_path / "locked.csv").write_text("")
+    refuse_writes_to(monkeypatch, tmp_path / "ro")
+    cases = {tmp_path: "is a directory", tmp_path / "missing" / "x.csv": "directory .*missing does not exist",
+             tmp_path / "file" / "x.csv": "file is not a directory", tmp_path / "ro" / "x.csv": "ro is not writable"}
+    for bad, why in cases.items():
+        with pytest.raises(UnwritablePathError, match=why) as info:
+            check_writable(bad)
+        assert str(info.value).startswith(f"{bad}: ") and "\n" not in str(info.value)
+    refuse_writes_to(monkeypatch, tmp_path / "locked.csv")
+    with pytest.raises(UnwritablePathError, match="locked.csv: file is not writable"):
+        check_writable(tmp_path / "locked.csv")
+    assert isinstance(UnwritablePathError("x"), ValueError)
