@@ -28,7 +28,8 @@ from ebapf_sim.recording import (
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 ICD = pathlib.Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")
-SHOT = pathlib.Path("/work/shared/tools/rrd_shot.py")
+# the screenshot tool lives beside the checkout, in shared/tools (EBAPF_RRD_SHOT overrides)
+SHOT = pathlib.Path(os.environ.get("EBAPF_RRD_SHOT", ROOT.parent / "shared" / "tools" / "rrd_shot.py"))
 PER_STEP = ("robot", "path", "scan", "hits", "f_att", "f_rep", "f_src", "f_total", "distance_to_goal", "speed",
             "force", "clearance", "surface_robot")
 
@@ -366,7 +367,7 @@ def test_log_step_before_begin_is_an_error(tmp_path):
 # -- the viewer -----------------------------------------------------------------------------------
 @pytest.mark.viewer
 @pytest.mark.skipif(not ICD.exists(), reason="needs Mesa's lavapipe Vulkan driver (mesa-vulkan-drivers)")
-@pytest.mark.skipif(not SHOT.exists(), reason=f"needs {SHOT}")
+@pytest.mark.skipif(not SHOT.exists(), reason=f"needs the screenshot tool {SHOT} (set EBAPF_RRD_SHOT to its path)")
 def test_viewer_shows_the_world(wall_gap, tmp_path):
     image = pytest.importorskip("PIL.Image")
     _, result, path, _ = wall_gap
@@ -382,11 +383,28 @@ def test_viewer_shows_the_world(wall_gap, tmp_path):
     assert (np.ravel_multi_index(pixels.T, (256, 256, 256)) != background).mean() > 0.3
 
 
-def test_recording_data_is_frozen(wall_gap):
-    data = read_recording(wall_gap[2])
+def test_events_read_back_as_plain_values(wall_gap):
+    _, result, path, _ = wall_gap
+    data = read_recording(path)
+    assert json.loads(json.dumps(data.events)) == data.events  # plain JSON values, nothing lost
+    for got, e in zip(data.events, result.events, strict=True):
+        assert set(got) == {"step", "sim_time", "kind", "level", "text"}
+        assert (got["step"], got["kind"]) == (e.step, e.kind)
+        assert got["sim_time"] == pytest.approx(e.step * 0.05, abs=1e-9)
+        x, y = e.position
+        assert got["text"] == f"{e.kind} at ({x:.2f}, {y:.2f})" + (f": {e.detail}" if e.detail else "")
     with pytest.raises(dataclasses.FrozenInstanceError):
         data.steps = None
-    json.dumps(data.events)  # plain values
+
+
+def test_world_file_is_stored_and_reads_back_to_the_same_world(wall_gap, tmp_path):
+    from ebapf_sim.world import load_world
+
+    world, _, path, _ = wall_gap
+    toml = read_recording(path).properties["run"]["world_toml"]
+    (tmp_path / "back.toml").write_text(toml)
+    back = load_world(tmp_path / "back.toml")
+    assert dataclasses.replace(back, source=world.source) == world
 
 
 def test_controller_state_is_recorded(tmp_path, world_of):
@@ -403,3 +421,89 @@ def test_controller_state_is_recorded(tmp_path, world_of):
     assert steps[0] == remembered[0].step
     first = np.asarray(rows[0]).reshape(-1, 2)
     assert np.allclose(first[0], remembered[0].position, atol=1e-4)
+
+
+def _drawing_controller(script):
+    """An ``apf`` controller whose trace carries ``script(step)`` (a Viz or None) as its drawings."""
+    from ebapf_sim.controllers.registry import controller_class
+
+    class Drawing(controller_class("apf")):
+        name = "drawing"
+
+        def act(self, obs):
+            cmd, trace = super().act(obs)
+            return cmd, dataclasses.replace(trace, viz=script(obs.step))
+
+    return Drawing()
+
+
+@pytest.mark.parametrize("root", ["", "cmp"])
+def test_controller_drawings_are_logged_when_they_change_and_cleared_when_empty(tmp_path, world_of, root):
+    from ebapf_sim.types import Viz
+
+    first = Viz(circles=(("ring", ((1.0, 2.0, 0.5),)),), points=(("marks", ((3.0, 4.0), (5.0, 6.0))),),
+                text=(("label", "first"),))
+    second = Viz(circles=(("ring", ((1.5, 2.5, 0.25), (7.0, 8.0, 1.0))),), points=(("marks", ()),),
+                 text=(("label", "second"),))
+    gone = Viz(circles=(("ring", ()),), points=(("marks", ()),), text=(("label", "second"),))
+
+    def script(step):
+        return None if step == 4 else first if step < 6 else second if step < 9 else gone
+
+    path = tmp_path / "viz.rrd"
+    if root:
+        with SharedRecording(path, "viz") as shared:
+            run_episode(world_of("paper_collinear"), _drawing_controller(script), max_steps=12,
+                        recorder=shared.recorder(root))
+    else:
+        run_episode(world_of("paper_collinear"), _drawing_controller(script), max_steps=12,
+                    recorder=RerunRecorder(path))
+    base = f"/{root}/controller" if root else "/controller"
+    reader = RrdReader(str(path))
+    steps, _, centres = read_component(reader, f"{base}/ring", "Ellipses2D:centers")
+    _, _, halves = read_component(reader, f"{base}/ring", "Ellipses2D:half_sizes")
+    assert steps.tolist() == [0, 6]  # step 4 (no drawings) and repeats change nothing
+    np.testing.assert_array_equal(centres[0].reshape(-1, 2), [[1.0, 2.0]])
+    np.testing.assert_array_equal(halves[0].reshape(-1, 2), [[0.5, 0.5]])
+    np.testing.assert_array_equal(centres[1].reshape(-1, 2), [[1.5, 2.5], [7.0, 8.0]])
+    np.testing.assert_array_equal(halves[1].reshape(-1, 2), [[0.25, 0.25], [1.0, 1.0]])
+    assert read_component(reader, f"{base}/ring", "Clear:is_recursive")[0].tolist() == [9]
+    steps, _, points = read_component(reader, f"{base}/marks", "Points2D:positions")
+    assert steps.tolist() == [0]
+    np.testing.assert_array_equal(points[0].reshape(-1, 2), [[3.0, 4.0], [5.0, 6.0]])
+    assert read_component(reader, f"{base}/marks", "Points2D:labels")[2] == [["marks"]]
+    assert read_component(reader, f"{base}/marks", "Clear:is_recursive")[0].tolist() == [6]
+    steps, _, texts = read_component(reader, f"{base}/label", "TextDocument:text")
+    assert steps.tolist() == [0, 6] and texts == [["first"], ["second"]]
+    static = static_columns(reader)
+    assert static[base]["Transform3D:scale"] == [[1.0, -1.0, 1.0]]  # drawn y-up like the world
+
+
+class FinalEventsOnly(RerunRecorder):
+    """Passes ``end`` only the final events (goal reached, timeout), as the episode loop is meant to."""
+
+    def end(self, result, final_events=()):
+        super().end(result, [e for e in final_events if e.kind in ("goal_reached", "timeout")])
+
+
+@pytest.mark.parametrize("max_steps", [None, 40])  # reaches the goal; times out
+def test_end_with_only_the_final_events_gives_the_same_file(tmp_path, world_of, max_steps):
+    world = world_of("paper_collinear")
+    results, data = [], []
+    for cls in (RerunRecorder, FinalEventsOnly):
+        path = tmp_path / f"{cls.__name__}.rrd"
+        results.append(run_episode(world, "ebapf", seed=1, max_steps=max_steps, recorder=cls(path)))
+        data.append(read_recording(path))
+    result = results[0]
+    assert result.outcome == ("timeout" if max_steps else "reached_goal")
+    for d in data:
+        assert [(e["step"], e["kind"]) for e in d.events] == [(e.step, e.kind) for e in result.events]
+        assert d.events[-1]["kind"] == result.outcome.replace("reached_goal", "goal_reached")
+        assert d.events[-1]["step"] == result.steps
+        np.testing.assert_array_equal(d.steps, np.arange(result.steps + 1))  # the final pose too
+        assert np.array_equal(d.positions, result.trajectory.astype(np.float32))
+    assert data[0].events == data[1].events and data[0].properties == data[1].properties
+    proc = subprocess.run([rerun_binary(), "rrd", "compare", "--unordered",
+                           *(str(tmp_path / f"{c}.rrd") for c in ("RerunRecorder", "FinalEventsOnly"))],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout[-2000:]

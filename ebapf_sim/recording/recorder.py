@@ -5,11 +5,10 @@ Also the stream setup (deterministic chunking, no wall-clock timeline) and the `
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
-from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ import numpy as np
 import rerun as rr
 
 import ebapf_sim
+from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.recording.blueprint import build_blueprint
 from ebapf_sim.recording.buffer import BATCH_STEPS, StepBuffer
 from ebapf_sim.recording.style import (
@@ -58,7 +58,7 @@ _TERMINAL_KINDS = ("goal_reached", "timeout")
 _ROOT_RE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
 
 
-class RecordingPathError(ValueError):
+class RecordingPathError(UnwritablePathError):
     """A ``--record`` path that cannot be written (the message is one line naming the path)."""
 
 
@@ -66,29 +66,21 @@ def check_record_path(path: str | os.PathLike) -> Path:
     """Validate a recording path before an episode starts.
 
     Args:
-        path: the ``.rrd`` file to write (it may exist; it is overwritten).
+        path: the ``.rrd`` file to write (it may exist; it is overwritten; ``~`` is expanded).
 
     Returns:
         The path as a :class:`~pathlib.Path`.
 
     Raises:
-        RecordingPathError: the path does not end in ``.rrd``, is a directory, its parent does not
-            exist or is not a writable directory, or the file exists and is not writable.
+        RecordingPathError: the path cannot be written (see :func:`~ebapf_sim.fileio.check_writable`)
+            or does not end in ``.rrd``.
     """
-    p = Path(path).expanduser()
-    if p.is_dir():
-        raise RecordingPathError(f"{p}: is a directory, expected a .rrd file path")
+    try:
+        p = check_writable(Path(path).expanduser())
+    except UnwritablePathError as exc:
+        raise RecordingPathError(str(exc)) from None
     if p.suffix != ".rrd":
         raise RecordingPathError(f"{p}: a recording path must end in .rrd")
-    parent = p.parent
-    if not parent.exists():
-        raise RecordingPathError(f"{p}: directory {parent} does not exist")
-    if not parent.is_dir():
-        raise RecordingPathError(f"{p}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise RecordingPathError(f"{p}: directory {parent} is not writable")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise RecordingPathError(f"{p}: file is not writable")
     return p
 
 
@@ -162,7 +154,6 @@ class RerunRecorder:
         self._grid = None
         self._geom: FieldGeometry | None = None
         self._zgrid: np.ndarray | None = None  # the last potential image, quantised
-        self._logged: Counter[Event] = Counter()  # events already in the log
         self._last_step = -1
         self._last_time = 0.0
         self._dt = None
@@ -245,12 +236,21 @@ class RerunRecorder:
         if self._buf.full:
             self._flush()
 
-    def end(self, result: dict[str, Any], events: list[Event]) -> None:
-        """Log the end events and final state, store the result, and close (own stream only)."""
+    def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None:
+        """Log the final events and state, store the result, and close (own stream only).
+
+        Args:
+            result: the episode's result (``EpisodeResult.as_dict()``); ``wall_time_s`` is not stored.
+            final_events: the events no :meth:`log_step` carried: those of the final pose (goal
+                reached, timeout), at step ``result["steps"]``. Events of steps already logged are
+                skipped, so the episode's whole event list gives the same file. An interrupted
+                episode (``outcome == "interrupted"``) without a final event gets an
+                ``interrupted`` event at the last known pose.
+        """
         if not self._begun or self._closed:
             return
         try:
-            self._log_final(result, events)
+            self._log_final(result, final_events)
             self._flush()
             # without wall_time_s: the same episode gives the same recording (``rerun rrd compare`` passes)
             deterministic = {k: v for k, v in result.items() if k != "wall_time_s"}
@@ -287,8 +287,7 @@ class RerunRecorder:
                "version": ebapf_sim.__version__, "rerun_version": rr.__version__,
                "recording_id": self.recording_id, "entity_root": self.root, "field_every": self.field_every,
                "u_max": self.u_max, "force_m_per_n": FORCE_M_PER_N, "force_max_m": FORCE_MAX_M}
-        with contextlib.suppress(Exception):
-            run["world_toml"] = world.to_toml()
+        run["world_toml"] = world.to_toml()
         s.send_property(self._prop("run"), rr.AnyValues(**_plain(run)))
         if params:
             s.send_property(self._prop("params"), rr.AnyValues(**_plain(params)))
@@ -426,22 +425,15 @@ class RerunRecorder:
                     self._stream.log(path, rr.TextDocument(str(value)))
 
     def _log_event(self, event: Event, time_s: float) -> None:
-        self._logged[event] += 1
         self._at(event.step, time_s)
         x, y = event.position
         text = f"{event.kind} at ({x:.2f}, {y:.2f})" + (f": {event.detail}" if event.detail else "")
         self._stream.log(self._p("events"), rr.TextLog(text, level=_EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO)),
                          rr.AnyValues(kind=event.kind))
 
-    def _log_final(self, result: dict[str, Any], events: list[Event]) -> None:
-        """Events not logged yet (goal reached, timeout; an interruption) and the final pose."""
-        seen = Counter(self._logged)
-        fresh = []
-        for e in events:
-            if seen[e] > 0:
-                seen[e] -= 1
-            else:
-                fresh.append(e)
+    def _log_final(self, result: dict[str, Any], final_events: Sequence[Event]) -> None:
+        """The final events (and an interruption) and the final pose; see :meth:`end`."""
+        fresh = [e for e in final_events if e.step > self._last_step]
         n = int(result.get("steps", self._last_step + 1))
         if result.get("outcome") == "interrupted" and not any(e.kind in _TERMINAL_KINDS for e in fresh):
             pos = self._buf.last_position() if self._buf is not None else (math.nan, math.nan)
