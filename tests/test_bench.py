@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import multiprocessing
 import os
@@ -10,9 +11,9 @@ import time
 import pytest
 
 from ebapf_sim import bench
+from ebapf_sim.bench.stats import summarize, summarize_group, wilson_interval
 from ebapf_sim.controllers import ApfController, ParamError, controller_names, register
 from ebapf_sim.controllers import registry as _registry
-from ebapf_sim.stats import summarize, summarize_group, wilson_interval
 from ebapf_sim.world import world_from_dict
 
 FAST = {"max_steps": 300}
@@ -319,3 +320,73 @@ def test_plot_summary(tmp_path):
     path = tmp_path / "p.png"
     bench.plot_summary(summarize(rows), path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- run_sweep: the result-file lifecycle --------------------------------------------------------------
+
+
+def test_run_sweep_writes_rows_in_plan_order_and_resumes(tmp_path):
+    out = tmp_path / "r.csv"
+    first = bench.plan_tasks([tiny_world()], ["apf"], [0, 1], [FAST], optimal=False)
+    starts, seen = [], []
+    rows = bench.run_sweep(first, out, workers=1, on_start=lambda k, n: starts.append((k, n)), on_row=seen.append)
+    assert starts == [(0, 2)] and len(seen) == 2
+    assert [bench.row_key(r) for r in rows] == [t.key for t in first]
+    assert sorted(bench.row_key(r) for r in bench.read_rows(out)) == sorted(t.key for t in first)
+    with pytest.raises(bench.BenchError, match="--resume"):
+        bench.run_sweep(first, out)
+    plan = bench.plan_tasks([tiny_world()], ["apf", CRASH], [0, 1, 2], [FAST], optimal=False)
+    starts.clear()
+    rows = bench.run_sweep(plan, out, resume=True, workers=2, on_start=lambda k, n: starts.append((k, n)))
+    assert starts == [(2, 4)]
+    assert [bench.row_key(r) for r in rows] == [t.key for t in plan]
+    assert [bench.comparable(r) for r in rows[:2]] == [bench.comparable(r) for r in bench.run_serial(first)]
+    # on the next resume the error rows run again, the finished ones do not
+    starts.clear()
+    again = bench.run_sweep(plan, out, resume=True, on_start=lambda k, n: starts.append((k, n)))
+    assert starts == [(3, 3)]  # apf 0..2 are kept; the three error rows run again
+    assert len(bench.read_rows(out)) == len(plan) and len(out.read_text().splitlines()) == 1 + len(plan)
+    assert [bench.comparable(r) for r in again] == [bench.comparable(r) for r in rows]
+    rows = bench.run_sweep(first, out, force=True)
+    assert len(bench.read_rows(out)) == 2
+
+
+def test_run_sweep_writes_nothing_on_bad_options(tmp_path):
+    out = tmp_path / "r.csv"
+    out.write_text("precious\n")
+    tasks = bench.plan_tasks([tiny_world()], ["apf"], [0], [FAST], optimal=False)
+    for kw, fragment in (({"backend": "dask", "force": True}, "--backend 'dask'"),
+                         ({"resume": True, "force": True}, "choose one"),
+                         ({"address": "ray://x:1", "force": True}, "--address")):
+        with pytest.raises(bench.BenchError, match=fragment):
+            bench.run_sweep(tasks, out, **kw)
+    assert out.read_text() == "precious\n" and not bench.jsonl_path(out).exists()
+
+
+def test_resume_reads_a_csv_written_before_max_steps_was_a_column(tmp_path):
+    out = tmp_path / "old.csv"
+    tasks = bench.plan_tasks([tiny_world()], ["apf"], [0, 1], [FAST], optimal=False)
+    old_fields = [k for k in bench.ROW_FIELDS if k != "max_steps"]
+    row = bench.run_serial(tasks[:1])[0]
+    with out.open("w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(old_fields)
+        writer.writerow(["" if row[k] is None else row[k] for k in old_fields])
+    back = bench.read_rows(out)
+    assert back == [{**{k: row[k] for k in bench.ROW_FIELDS}, "max_steps": None}]
+    starts = []
+    rows = bench.run_sweep(tasks, out, resume=True, on_start=lambda k, n: starts.append((k, n)))
+    assert starts == [(1, 1)] and [r["seed"] for r in rows] == [0, 1]
+    assert out.read_text().splitlines()[0].split(",") == list(bench.ROW_FIELDS)  # rewritten in the current format
+
+
+def test_run_serial_passes_each_task_its_recorder():
+    tasks = bench.plan_tasks([tiny_world()], ["apf", "ebapf"], [0, 1], [FAST], optimal=False)
+    asked, seen = [], []
+
+    def recorder_for(task):
+        asked.append(task.key)
+
+    rows = bench.run_serial(tasks, recorder_for=recorder_for, on_row=seen.append)
+    assert asked == [t.key for t in tasks] and seen == rows
+    assert [bench.row_key(r) for r in rows] == [t.key for t in tasks]

@@ -108,8 +108,8 @@ def test_bench_bad_input_exits_2_and_writes_nothing(tmp_path, world_file, monkey
 
 def test_bench_missing_extras_exit_2(tmp_path, world_file, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(bench, "ray_available", lambda: False)
-    monkeypatch.setattr(bench, "plot_available", lambda: False)
+    monkeypatch.setattr(bench.backends, "ray_available", lambda: False)
+    monkeypatch.setattr(bench.plot, "plot_available", lambda: False)
     r = invoke("bench", world_file, "--backend", "ray")
     assert r.exit_code == 2 and "pip install 'ebapf_sim[ray]'" in r.stderr
     r = invoke("bench", world_file, "--plot", "p.png")

@@ -16,12 +16,10 @@ import argparse
 import os
 import statistics
 import time
-from pathlib import Path
 
 from ebapf_sim import bench
+from ebapf_sim.catalog import default_worlds_dir
 from ebapf_sim.world import load_world
-
-REPO_WORLDS = Path(__file__).resolve().parent.parent / "worlds"
 
 
 def timed(tasks: list[bench.Task], **kw) -> tuple[float, list[dict]]:
@@ -42,7 +40,7 @@ def main() -> None:
     ap.add_argument("--ray", action="store_true", help="also time --backend ray (Ray start-up included)")
     args = ap.parse_args()
 
-    worlds = [load_world(p) for p in bench.suite_files(args.suite, REPO_WORLDS)]
+    worlds = [load_world(p) for p in bench.suite_files(args.suite, default_worlds_dir())]
     tasks = bench.plan_tasks(worlds, args.controllers.split(","), range(args.seeds))
     modes = {"serial": {"workers": 1}, f"local x{args.workers}": {"workers": args.workers}}
     if args.ray:

@@ -15,8 +15,7 @@ import re
 import sys
 from pathlib import Path
 
-from ebapf_sim.bench import read_rows
-from ebapf_sim.stats import summarize
+from ebapf_sim.bench import read_rows, summarize
 
 
 def cell(s) -> str:

@@ -7,17 +7,20 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich import box
 from rich.table import Table
 
 from ebapf_sim import bench
+from ebapf_sim.bench import GroupSummary, summarize
+from ebapf_sim.catalog import default_worlds_dir
 from ebapf_sim.cli.common import (
     DEFAULT_CONTROLLERS,
     BadInput,
     ControllersOpt,
+    RowCounter,
     Seed0Opt,
     SeedsOpt,
     SetOpt,
@@ -31,12 +34,9 @@ from ebapf_sim.cli.common import (
     print_table,
     progress,
     report_errors,
-    row_counter,
-    worlds_dir,
 )
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.signals import sigterm_as_interrupt
-from ebapf_sim.stats import GroupSummary, summarize
 
 
 def bench_cmd(
@@ -66,27 +66,60 @@ def bench_cmd(
     """Run every (world, controller, seed, parameter set) once; stream rows to a CSV; summarise."""
     try:
         tasks = _plan_bench(worlds, suite, controllers, seeds, seed0, set_, grid)
-        nworkers = workers or os.cpu_count() or 1
-        _check_bench_options(backend, address, plot, out_path, resume=resume, force=force)
+        bench.check_sweep(out_path, backend=backend, address=address, resume=resume, force=force)
+        if plot is not None:
+            bench.check_plot_path(plot)
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
+    nworkers = workers or os.cpu_count() or 1
+    where = f"ray at {address}" if address else f"{backend}, {nworkers} worker{'s' if nworkers != 1 else ''}"
 
-    kept = bench.finished_rows(out_path) if resume else None
-    plan_keys = {t.key: i for i, t in enumerate(tasks)}
-    previous = [r for r in kept or [] if bench.row_key(r) in plan_keys]
-    done = {bench.row_key(r) for r in previous}
-    todo = [t for t in tasks if t.key not in done]
-    if resume:
-        err.print(f"resume: {len(done)} of {len(tasks)} episodes already in {out_path}; running {len(todo)}")
-    new_rows = _run_bench(todo, out_path, nworkers, backend, address, kept=kept)
-    rows = sorted(previous + new_rows, key=lambda r: plan_keys[bench.row_key(r)])
+    t0 = time.perf_counter()
+    shown = _SweepProgress(out_path, resume=resume)
+    try:
+        with shown:
+            rows = bench.run_sweep(tasks, out_path, resume=resume, force=force, workers=nworkers, backend=backend,
+                                   address=address, on_start=shown.start, on_row=shown)
+    except bench.BenchError as exc:
+        raise fail(str(exc)) from None
+    except KeyboardInterrupt:
+        err.print(f"interrupted: {shown.done} of {shown.total} episodes done; their rows are kept in {out_path} "
+                  "(finish the sweep with --resume)", soft_wrap=True)
+        raise typer.Exit(130) from None
+    out.print(f"sweep: {shown.total} episodes in {time.perf_counter() - t0:.2f} s ({where})")
     summaries = summarize(rows)
     print_table(_bench_table(summaries))
-    report_errors(new_rows)
+    report_errors(rows)
     out.print(f"results: {out_path} and {bench.jsonl_path(out_path)} ({len(rows)} rows)")
     if plot is not None:
         bench.plot_summary(summaries, plot)
         out.print(f"plot: {plot}")
+
+
+class _SweepProgress(RowCounter):
+    """``run_sweep``'s callbacks: the resume line, then a progress bar once the backend is up.
+
+    While it is entered SIGTERM stops the sweep as Ctrl-C does.
+    """
+
+    def __init__(self, out_path: Path, *, resume: bool):
+        super().__init__()
+        self.out_path, self.resume = out_path, resume
+        self.total = 0
+        self._stack = contextlib.ExitStack()
+
+    def __enter__(self) -> _SweepProgress:
+        self._stack.enter_context(sigterm_as_interrupt())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def start(self, kept: int, todo: int) -> None:
+        self.total = todo
+        if self.resume:
+            err.print(f"resume: {kept} of {kept + todo} episodes already in {self.out_path}; running {todo}")
+        self.show = self._stack.enter_context(progress("episodes", total=todo))
 
 
 def parse_grid(items: Sequence[str] | None) -> dict[str, list[str]]:
@@ -109,62 +142,8 @@ def _plan_bench(worlds: list[str] | None, suite: str | None, controllers: str, s
     sets = bench.param_sets(parse_sets(set_), parse_grid(grid))
     specs: list[str] = list(worlds or [])
     if suite is not None or not specs:
-        specs += [str(p) for p in bench.suite_files(suite or "all", worlds_dir())]
+        specs += [str(p) for p in bench.suite_files(suite or "all", default_worlds_dir())]
     return bench.plan_tasks([open_world(s) for s in specs], names, range(seed0, seed0 + seeds), sets)
-
-
-def _check_bench_options(backend: str, address: str | None, plot: Path | None, out_path: Path, *,
-                         resume: bool, force: bool) -> None:
-    if backend not in bench.BACKENDS:
-        raise BadInput(f"--backend {backend!r}: choose from {', '.join(bench.BACKENDS)}")
-    if address is not None and backend != "ray":
-        raise BadInput("--address: only with --backend ray")
-    if backend == "ray" and not bench.ray_available():
-        raise BadInput("--backend ray needs Ray: pip install 'ebapf_sim[ray]'")
-    if plot is not None:
-        if not bench.plot_available():
-            raise BadInput("--plot needs matplotlib: pip install 'ebapf_sim[plot]'")
-        parent = plot.parent if str(plot.parent) else Path(".")
-        if plot.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise BadInput(f"--plot: cannot write {plot}")
-    if resume and force:
-        raise BadInput("--resume and --force: choose one")
-    bench.check_out_path(out_path, resume=resume, force=force)
-
-
-def _run_bench(tasks: list[bench.Task], out_path: Path, workers: int, backend: str, address: str | None, *,
-               kept: list[dict[str, Any]] | None) -> list[dict[str, Any]]:
-    """Run the sweep, streaming rows to the files; on an interrupt keep them and exit 130.
-
-    The files are touched only once the backend is up: with ``kept`` (resume) they are rewritten
-    to hold those rows and then appended to, else created (or truncated, with ``--force``).
-    """
-    rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    try:
-        with contextlib.ExitStack() as stack:
-            stack.enter_context(sigterm_as_interrupt())
-            try:
-                results = stack.enter_context(bench.open_sweep(tasks, workers=workers, backend=backend,
-                                                               address=address))
-            except bench.BenchError as exc:
-                raise fail(str(exc)) from None
-            if kept is not None:
-                bench.rewrite_results(out_path, kept)
-            writer = stack.enter_context(bench.ResultWriter(out_path, append=kept is not None))
-            advance = row_counter(stack.enter_context(progress("episodes", total=len(tasks))))
-            for row in results:
-                writer.write(row)
-                rows.append(row)
-                if advance is not None:
-                    advance(row)
-    except KeyboardInterrupt:
-        err.print(f"interrupted: {len(rows)} of {len(tasks)} episodes done; their rows are kept in {out_path} "
-                  "(finish the sweep with --resume)", soft_wrap=True)
-        raise typer.Exit(130) from None
-    where = f"ray at {address}" if address else f"{backend}, {workers} worker{'s' if workers != 1 else ''}"
-    out.print(f"sweep: {len(tasks)} episodes in {time.perf_counter() - t0:.2f} s ({where})")
-    return rows
 
 
 def _bench_table(summaries: Sequence[GroupSummary]) -> Table:

@@ -1,4 +1,4 @@
-"""What every ``ebapf`` command shares: the consoles, one-line errors, ``--set`` parsing, world lookup,
+"""What every ``ebapf`` command shares: the consoles, one-line errors, ``--set`` parsing, opening a world,
 the progress bar and table printing."""
 
 from __future__ import annotations
@@ -6,20 +6,18 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Iterator, Sequence
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import controller_class
 from ebapf_sim.world import WorldError, WorldSpec, load_world
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
-
-REPO_WORLDS = Path(__file__).resolve().parents[2] / "worlds"
 
 DEFAULT_CONTROLLERS = "apf,ebapf"
 
@@ -42,30 +40,12 @@ def fail(message: str) -> typer.Exit:
     return typer.Exit(2)
 
 
-def resolve_world_path(spec: str) -> Path:
-    """A world given as a path, or as a bare name found in ./worlds or the repository's worlds/."""
-    p = Path(spec)
-    if p.exists() or p.suffix == ".toml" or "/" in spec:
-        return p
-    for d in (Path.cwd() / "worlds", REPO_WORLDS):
-        cand = d / f"{spec}.toml"
-        if cand.exists():
-            return cand
-    return p
-
-
 def open_world(spec: str) -> WorldSpec:
-    """Load a world given as a path or a name; a bad file is :class:`BadInput`."""
+    """Load a world given as a path or a name (:func:`ebapf_sim.catalog.find_world`); a bad one is :class:`BadInput`."""
     try:
-        return load_world(resolve_world_path(spec))
+        return load_world(find_world(spec))
     except WorldError as exc:
         raise BadInput(str(exc)) from None
-
-
-def worlds_dir() -> Path:
-    """``./worlds`` if it exists, else the repository's ``worlds/``."""
-    here = Path.cwd() / "worlds"
-    return here if here.is_dir() else REPO_WORLDS
 
 
 def parse_sets(items: list[str] | None) -> dict[str, str]:
@@ -132,19 +112,19 @@ def progress(label: str, *, total: int | None = None, enabled: bool = True
         yield show
 
 
-def row_counter(show: Callable[[int, int], None] | None) -> Callable[[dict[str, Any]], None] | None:
-    """A per-row callback that counts finished rows (and error rows) onto a :func:`progress` bar."""
-    if show is None:
-        return None
-    done = errors = 0
+class RowCounter:
+    """An ``on_row`` callback: counts finished rows and error rows, and moves a :func:`progress` bar
+    (``show``) when there is one."""
 
-    def advance(row: dict[str, Any]) -> None:
-        nonlocal done, errors
-        done += 1
-        errors += bool(row.get("error"))
-        show(done, errors)
+    def __init__(self, show: Callable[[int, int], None] | None = None):
+        self.show = show
+        self.done = self.errors = 0
 
-    return advance
+    def __call__(self, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.errors += bool(row.get("error"))
+        if self.show is not None:
+            self.show(self.done, self.errors)
 
 
 def print_table(table: Table) -> None:

@@ -13,10 +13,12 @@ from rich import box
 from rich.table import Table
 
 from ebapf_sim import bench
+from ebapf_sim.bench import GroupSummary, summarize
 from ebapf_sim.cli.common import (
     DEFAULT_CONTROLLERS,
     BadInput,
     ControllersOpt,
+    RowCounter,
     Seed0Opt,
     SeedsOpt,
     SetOpt,
@@ -30,11 +32,9 @@ from ebapf_sim.cli.common import (
     print_table,
     progress,
     report_errors,
-    row_counter,
 )
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.signals import sigterm_as_interrupt
-from ebapf_sim.stats import GroupSummary, summarize
 from ebapf_sim.world import WorldSpec
 
 
@@ -59,17 +59,14 @@ def compare(
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
 
-    rows: list[dict[str, Any]] = []
+    first = (lambda t: shared.recorder(f"/{t.controller}") if t.seed == seed0 else None) if shared is not None else None
+    counter = RowCounter()
     try:
         with sigterm_as_interrupt(), progress("episodes", total=len(tasks)) as show:
-            advance = row_counter(show)
-            for t in tasks:
-                rec = shared.recorder(f"/{t.controller}") if shared is not None and t.seed == seed0 else None
-                rows.append(bench.run_task(t, rec))
-                if advance is not None:
-                    advance(rows[-1])
+            counter.show = show
+            rows = bench.run_serial(tasks, recorder_for=first, on_row=counter)
     except KeyboardInterrupt:
-        err.print(f"interrupted after {len(rows)} of {len(tasks)} episodes"
+        err.print(f"interrupted after {counter.done} of {len(tasks)} episodes"
                   + (f"; the recording {rec_path} keeps the runs so far" if shared is not None else ""))
         raise typer.Exit(130) from None
     finally:

@@ -13,6 +13,7 @@ from ebapf_sim.bench import jsonable_row
 from ebapf_sim.cli.common import BadInput, err, fail, open_world, out, parse_sets, progress
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.signals import sigterm_as_interrupt
+from ebapf_sim.world import WorldError
 
 
 def run(
@@ -31,45 +32,43 @@ def run(
     """Run one episode and print its result."""
     from ebapf_sim.episode import run_episode, split_params
 
-    path = None
     try:
         w = open_world(world)
         overrides = parse_sets(set_)
         if max_steps is not None:
             overrides["max_steps"] = str(max_steps)
         split_params(controller, overrides, w)  # validate everything before any file is touched
-        recorder = None
-        if record is not None:
-            from ebapf_sim.recording import (
-                RecordingPathError,
-                RerunRecorder,
-                check_record_path,
-                default_record_path,
-            )
-
-            path = default_record_path(w.name, controller, seed) if str(record) == "auto" else record
-            try:
-                path = check_record_path(path)
-            except RecordingPathError as exc:
-                raise BadInput(f"--record: {exc}") from None
-            recorder = RerunRecorder(path)
+        recorder, path = _open_recorder(record, w.name, controller, seed) if record is not None else (None, None)
     except (BadInput, ParamError) as exc:
         raise fail(str(exc)) from None
 
     with sigterm_as_interrupt(), progress("steps", enabled=not json_out) as show:
         tick = None if show is None else (lambda step: show(step, 0) if step % 50 == 0 else None)
         try:
-            res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick)
+            res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick,
+                              compute_optimal=True)
         except KeyboardInterrupt:
             err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if path else "stopped"))
             raise typer.Exit(130) from None
-        except ValueError as exc:  # parameter combinations a controller rejects at reset
+        except (ParamError, WorldError) as exc:  # a check that needs the world and the robot together
             raise fail(str(exc)) from None
     d = res.as_dict()
     if json_out:
         sys.stdout.write(json.dumps(jsonable_row(d)) + "\n")
         return
     print_summary(d, recorded=path)
+
+
+def _open_recorder(record: Path, world: str, controller: str, seed: int) -> tuple[Any, Path]:
+    """Check ``--record`` and open the recording; ``(recorder, path)``."""
+    from ebapf_sim import recording
+
+    path = recording.default_record_path(world, controller, seed) if str(record) == "auto" else record
+    try:
+        path = recording.check_record_path(path)
+    except recording.RecordingPathError as exc:
+        raise BadInput(f"--record: {exc}") from None
+    return recording.RerunRecorder(path), path
 
 
 def print_summary(d: dict[str, Any], recorded: Path | None = None) -> None:

@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ebapf_sim.cli.common import BadInput, err, fail, open_world, out, worlds_dir
+from ebapf_sim.catalog import default_worlds_dir
+from ebapf_sim.cli.common import BadInput, err, fail, open_world, out
 from ebapf_sim.world import WorldError, load_world
 
 app = typer.Typer(help="List, show and validate world files.", no_args_is_help=True)
@@ -17,9 +18,10 @@ app = typer.Typer(help="List, show and validate world files.", no_args_is_help=T
 
 @app.command("list")
 def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Directory of world files "
-                                                               "(default: ./worlds).")] = None) -> None:
+                                                               "(default: ./worlds, else $EBAPF_WORLDS, "
+                                                               "else the checkout's worlds/).")] = None) -> None:
     """List the worlds in a directory."""
-    d = directory or worlds_dir()
+    d = directory or default_worlds_dir()
     if not d.is_dir():
         raise fail(f"{d}: not a directory")
     table = Table()
