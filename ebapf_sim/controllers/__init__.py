@@ -24,7 +24,6 @@ __all__ = ["ApfController", "ApfParams", "EbapfController", "EbapfParams", "Para
            "VirtualTargetController", "controller_class", "controller_names", "make_controller", "make_params",
            "param_names", "register"]
 
-from ebapf_sim.controllers.ebapf_plus import EbapfMemController, EbapfPlusController  # noqa: E402
+from ebapf_sim.controllers.ebapf_plus import EbapfPlusController  # noqa: E402
 
 register("ebapf_plus", EbapfPlusController)
-register("ebapf_mem", EbapfMemController)

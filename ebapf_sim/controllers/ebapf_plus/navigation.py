@@ -1,0 +1,169 @@
+"""The navigation potential of ``ebapf_plus``: a windowed, learned navigation function and when to replan it.
+
+Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor range):
+
+* planning cell ``h = max(r / 2, s)``: a passage of width ``2 r + delta`` leaves a band of width
+  ``delta - s`` for the robot's centre on the known map, which holds a cell centre once
+  ``delta >= h + s`` (a 1 m door for a 0.5 m robot: ``delta = 0.5 m >= 0.225 m``);
+* clearance reference ``c_ref = r``: a cell at least one robot radius clear of every known
+  obstacle costs nothing extra;
+* window half-side ``2 L``: the plan is recentred when the robot is half a window side from its
+  centre, and from anywhere in that central zone the sensor sees at most ``L`` farther, so
+  everything the robot can see before the next recentre lies inside the window.
+
+Replanning (D*-style trigger): the window is searched again only when there is no plan, when the
+robot leaves the central zone, when newly seen obstacle cells come within ``r + s/2 + c_ref + h``
+of the planned path (closer ones change the cost of a path cell; nothing farther can change the
+cheapest path, since known obstacles only add cost), or when asked (at an equilibrium).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.planning import Heuristic, PlanGrid, bilinear, clearance_cost, clearance_map, window_distances
+
+WINDOW_RANGES = 2.0  # window half-side in sensor ranges (see the module docstring)
+
+
+class NavigationFunction:
+    """The weighted geodesic distance ``D`` to the goal on the known map, in a window around the robot."""
+
+    def __init__(self, *, bounds: tuple[float, float, float, float], goal: np.ndarray, robot_radius_m: float,
+                 map_cell_m: float, clearance_weight: float, learn: bool = True):
+        self.r = float(robot_radius_m)
+        self.map_cell = float(map_cell_m)
+        self.grid = PlanGrid.over(bounds, max(0.5 * self.r, self.map_cell))
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.heuristic = Heuristic(self.grid, self.goal)
+        self.c_ref = self.r
+        self.weight = float(clearance_weight)
+        self.learn = learn
+        self.corridor_m = self.r + 0.5 * self.map_cell + self.c_ref + self.grid.h
+        self.range_m = 0.0
+        self.half = 0  # window half-side in planning cells
+        self.window: tuple[int, int, int, int] | None = None  # j0, j1, i0, i1
+        self.centre: tuple[int, int] = (0, 0)
+        self.D: np.ndarray | None = None
+        self.path = np.empty((0, 2))
+        self._to_path: np.ndarray | None = None  # distance (m) from each window cell to the path
+        self.replans = 0
+
+    # -- when to search again ------------------------------------------------------------------
+    def see_range(self, ranges: np.ndarray) -> None:
+        """Learn the sensor's reach from a scan (the longest range yet)."""
+        if ranges.shape[0]:
+            self.range_m = max(self.range_m, float(ranges.max()))
+
+    def stale(self, x: float, y: float, grid: OccupancyGrid, new_cells: int) -> str:
+        """Why the plan must be searched again now ('' when it need not)."""
+        if self.D is None:
+            return "no plan"
+        j, i = self.grid.cell(x, y)
+        if max(abs(j - self.centre[0]), abs(i - self.centre[1])) > self.half // 2:
+            return "left the window's centre"
+        if new_cells and self._to_path is not None:
+            pts = grid.occupied_centers[grid.n_occupied - new_cells:]
+            g = self.grid
+            jj = ((pts[:, 1] - g.y0) / g.h).astype(np.intp) - self.window[0]
+            ii = ((pts[:, 0] - g.x0) / g.h).astype(np.intp) - self.window[2]
+            inside = (jj >= 0) & (jj < self._to_path.shape[0]) & (ii >= 0) & (ii < self._to_path.shape[1])
+            if inside.any() and float(self._to_path[jj[inside], ii[inside]].min()) <= self.corridor_m:
+                return "new obstacles on the path"
+        return ""
+
+    # -- the search ----------------------------------------------------------------------------
+    def replan(self, x: float, y: float, grid: OccupancyGrid) -> None:
+        g = self.grid
+        self.half = max(2, math.ceil(WINDOW_RANGES * max(self.range_m, 2.0 * self.r) / g.h))
+        jc, ic = g.cell(x, y)
+        j0, j1 = max(0, jc - self.half), min(g.ny, jc + self.half + 1)
+        i0, i1 = max(0, ic - self.half), min(g.nx, ic + self.half + 1)
+        ny, nx = j1 - j0, i1 - i0
+        dist = clearance_map(grid.occ, grid.cell_m, g, j0, j1, i0, i1, grid.x0, grid.y0,
+                             self.r + 0.5 * self.map_cell + self.c_ref)
+        cost = clearance_cost(dist - self.r - 0.5 * self.map_cell, self.c_ref, self.weight)
+        # sources: the window's rim (where it is not the world's edge) at the heuristic's values
+        rim = np.zeros((ny, nx), dtype=bool)
+        if j0 > 0:
+            rim[0, :] = True
+        if j1 < g.ny:
+            rim[-1, :] = True
+        if i0 > 0:
+            rim[:, 0] = True
+        if i1 < g.nx:
+            rim[:, -1] = True
+        h_vals = self.heuristic.values(j0, j1, i0, i1) if self.learn else self.heuristic.euclid(j0, j1, i0, i1)
+        src = np.flatnonzero(rim)
+        vals = h_vals.ravel()[src]
+        gx, gy = self.goal
+        u, v = (gx - g.x0) / g.h - 0.5, (gy - g.y0) / g.h - 0.5  # the goal in cell-centre coordinates
+        gi, gj = math.floor(u), math.floor(v)
+        extra, extra_v = [], []
+        for dj in (0, 1):
+            for di in (0, 1):
+                jj, ii = gj + dj, gi + di
+                if j0 <= jj < j1 and i0 <= ii < i1:
+                    cx, cy = g.x0 + (ii + 0.5) * g.h, g.y0 + (jj + 0.5) * g.h
+                    extra.append((jj - j0) * nx + (ii - i0))
+                    extra_v.append(math.hypot(cx - gx, cy - gy))
+        if extra:
+            src = np.concatenate([src, np.array(extra, dtype=np.int64)])
+            vals = np.concatenate([vals, np.array(extra_v)])
+        if src.shape[0] == 0:  # the window covers the whole world and the goal is outside it
+            src, vals = np.array([(jc - j0) * nx + (ic - i0)]), np.array([math.hypot(x - gx, y - gy)])
+        start = (jc - j0) * nx + (ic - i0)
+        D, path = window_distances(cost, g.h, src, vals, start)
+        if self.learn:
+            self.heuristic.learn(j0, i0, D)
+        self.D = D
+        self.window = (j0, j1, i0, i1)
+        self.centre = (jc, ic)
+        pj, pi = np.divmod(path, nx)
+        self.path = np.column_stack([g.x0 + (pi + i0 + 0.5) * g.h, g.y0 + (pj + j0 + 0.5) * g.h])
+        on_path = np.ones((ny, nx), dtype=bool)
+        on_path[pj, pi] = False
+        self._to_path = ndimage.distance_transform_edt(on_path) * g.h
+        self.replans += 1
+
+    # -- reading it ----------------------------------------------------------------------------
+    def sample(self, x: float, y: float) -> tuple[float, float, float]:
+        """``(D, dD/dx, dD/dy)`` at a point (bilinear between cell centres of the current window)."""
+        g = self.grid
+        j0, _, i0, _ = self.window
+        val, du, dv = bilinear(self.D, (x - g.x0) / g.h - 0.5 - i0, (y - g.y0) / g.h - 0.5 - j0)
+        return val, du / g.h, dv / g.h
+
+    def values_at(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """``D`` at grid points ``(ys[:, None], xs[None, :])``: the window where it covers them, else the heuristic."""
+        g = self.grid
+        ii = np.clip(((xs - g.x0) / g.h).astype(np.intp), 0, g.nx - 1)
+        jj = np.clip(((ys - g.y0) / g.h).astype(np.intp), 0, g.ny - 1)
+        out = np.maximum(self.heuristic.learned[np.ix_(jj, ii)],
+                         np.hypot(xs[None, :] - self.goal[0], ys[:, None] - self.goal[1]))
+        if self.D is not None:
+            j0, j1, i0, i1 = self.window
+            cols = (xs - g.x0) / g.h - 0.5 - i0
+            rows = (ys - g.y0) / g.h - 0.5 - j0
+            cin = (cols >= 0) & (cols <= self.D.shape[1] - 1)
+            rin = (rows >= 0) & (rows <= self.D.shape[0] - 1)
+            if cin.any() and rin.any():
+                cu, rv = cols[cin], rows[rin]
+                ci = np.minimum(cu.astype(np.intp), max(self.D.shape[1] - 2, 0))
+                rj = np.minimum(rv.astype(np.intp), max(self.D.shape[0] - 2, 0))
+                fu, fv = cu - ci, rv - rj
+                ci1 = np.minimum(ci + 1, self.D.shape[1] - 1)
+                rj1 = np.minimum(rj + 1, self.D.shape[0] - 1)
+                D = self.D
+                a = D[np.ix_(rj, ci)]
+                b = D[np.ix_(rj, ci1)]
+                c = D[np.ix_(rj1, ci)]
+                d = D[np.ix_(rj1, ci1)]
+                fu, fv = fu[None, :], fv[:, None]
+                block = a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
+                out[np.ix_(np.flatnonzero(rin), np.flatnonzero(cin))] = block
+        return out

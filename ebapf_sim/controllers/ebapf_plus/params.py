@@ -1,0 +1,69 @@
+"""Parameters of ``ebapf_plus`` (every one settable with ``--set NAME=VALUE``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ebapf_sim.controllers.sources import VANISH_RULES
+from ebapf_sim.validate import require_nonnegative, require_positive
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EbapfPlusParams:
+    """EB-APF on a navigation function: the paper's attraction law, sources and tracking; no obstacle range.
+
+    The obstacle repulsion's range and gain are not parameters: they follow from the robot (see
+    :mod:`ebapf_sim.controllers.ebapf_plus.controller`), and so do the planning cell, the window
+    and the clearance reference (see :mod:`ebapf_sim.controllers.ebapf_plus.navigation`).
+
+    Attributes:
+        ka: attractive gain (N/m): the pull is ``ka * D`` within ``d_max`` of the goal, ``D`` the
+            navigation function (the cost of the cheapest known way to the goal, m).
+        q: cap on the attractive force beyond ``d_max`` (N).
+        d_max: navigation distance to the goal beyond which the pull is ``q`` (m).
+        rho_min: clearance below which the obstacle repulsion continues linearly (m).
+        clearance_weight: extra cost per metre of a path cell with no clearance, falling
+            quadratically to 0 at one robot radius of clearance; 0 plans shortest paths that graze
+            the known walls.
+        v: cruise speed the robot tracks along ``-grad U`` (m/s).
+        f_sat: field magnitude at which the tracked speed reaches ``v`` (N).
+        kv: velocity-tracking gain (1/s): force = mass * kv * (v_desired - v).
+        eq_window_s: progress window of the equilibrium detector (s).
+        eq_progress_m: net displacement over the window below which the robot is stuck (m).
+        max_equilibria: 0, never give up (the episode ends at the goal or at ``max_steps``).
+        R: distance from the robot at which a source is placed (m).
+        sigma_deg: standard deviation of the source angle around point A (degrees).
+        source_kr: Khatib gain of a source (N·m).
+        source_rho0: influence range of a source, as clearance from it (m); must exceed ``R``
+            plus the robot radius.
+        source_fmax: cap on one source's force (N).
+        vanish: when a source disappears: ``spawn`` | ``influence`` | ``literal``.
+    """
+
+    ka: float = 1.0
+    q: float = 2.0
+    d_max: float = 2.0
+    rho_min: float = 0.02
+    clearance_weight: float = 2.0
+    v: float = 0.8
+    f_sat: float = 1.0
+    kv: float = 8.0
+    eq_window_s: float = 2.0
+    eq_progress_m: float = 0.15
+    max_equilibria: int = 0
+    R: float = 1.0
+    sigma_deg: float = 30.0
+    source_kr: float = 5.0
+    source_rho0: float = 2.5
+    source_fmax: float = 5.0
+    vanish: str = "spawn"
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("ka", "q", "d_max", "rho_min", "v", "f_sat", "kv", "eq_window_s", "eq_progress_m",
+                                "R", "source_kr", "source_rho0", "source_fmax"))
+        require_nonnegative(self, ("clearance_weight", "sigma_deg"))
+        if isinstance(self.max_equilibria, bool) or not isinstance(self.max_equilibria, int) \
+                or self.max_equilibria < 0:
+            raise ValueError(f"max_equilibria: must be an integer >= 0 (got {self.max_equilibria!r})")
+        if self.vanish not in VANISH_RULES:
+            raise ValueError(f"vanish: must be one of {', '.join(VANISH_RULES)} (got {self.vanish!r})")
