@@ -203,7 +203,8 @@ class Episode:
 
         With ``command`` ``None`` the episode's controller acts on the current observation; otherwise
         ``command`` (a :class:`Command` or a force array, N, world frame) is applied instead and the
-        controller is not called (the caller is the controller).
+        controller is not called (the caller is the controller; a recording then shows that force as
+        the total, with no field components).
         """
         if not self._started or self.outcome != "running":
             raise RuntimeError("step() on an episode that is not running: call reset() first")
@@ -223,7 +224,7 @@ class Episode:
         if self.sim.contacts != self._contacts_seen:
             self._contacts_seen = self.sim.contacts
             events.append(Event("contact", step, at, f"contact #{self._contacts_seen} with an obstacle"))
-        if self._recording and trace is not None:
+        if self._recording:
             self._record(obs, cmd, trace, events)
         new_pos = self.sim.position
         self.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
@@ -250,7 +251,7 @@ class Episode:
         self._wall = time.perf_counter() - self._t0
         self._closed = True
         if self._recording:
-            self.recorder.end(self.result().as_dict(), self.events)
+            self.recorder.end(self.result().as_dict(), self._final_events if self.outcome != "interrupted" else ())
 
     def result(self) -> EpisodeResult:
         """The episode's result so far (final once it has terminated, been truncated or closed)."""
@@ -315,14 +316,20 @@ class Episode:
     def _physics(self, force: np.ndarray) -> None:
         self._timed("physics", self.sim.step, force)
 
-    def _record(self, obs: Observation, cmd: Command, trace: ControlTrace, events: list[Event]) -> None:
+    def _record(self, obs: Observation, cmd: Command, trace: ControlTrace | None, events: list[Event]) -> None:
         self._timed("record", self._log_step, obs, cmd, trace, events)
 
-    def _log_step(self, obs: Observation, cmd: Command, trace: ControlTrace, events: list[Event]) -> None:
+    def _log_step(self, obs: Observation, cmd: Command, trace: ControlTrace | None, events: list[Event]) -> None:
         rec = self.recorder
         grid_changed = obs.new_cells > 0
-        wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
-        fimg = self.controller.field_image(obs) if wants else None
+        if trace is None:  # the caller's own force: no field of ours explains it
+            zero = np.zeros(2)
+            trace = ControlTrace(f_att=zero, f_rep=zero, f_src=zero, f_total=np.asarray(cmd.force, dtype=float),
+                                 clearance_m=math.nan)
+            fimg = None
+        else:
+            wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
+            fimg = self.controller.field_image(obs) if wants else None
         rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
                                 scan=obs.scan, command=cmd, trace=dataclasses.replace(trace, events=tuple(events)),
                                 distance_to_goal_m=self._dist, true_clearance_m=self._clear,

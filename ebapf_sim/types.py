@@ -7,6 +7,7 @@ Vectors are ``numpy`` arrays of shape ``(2,)`` in the world frame (m, m/s, N).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -182,7 +183,11 @@ class Controller(Protocol):
 
 
 class Recorder(Protocol):
-    """A sink the episode loop calls; the default does nothing."""
+    """A sink the episode calls: ``begin`` at reset, ``log_step`` after every step, ``end`` once.
+
+    ``end`` gets the result and the events of the episode's end that no step carried (``goal_reached``
+    or ``timeout``; none when the episode was interrupted).
+    """
 
     def wants_field(self, step: int, grid_changed: bool, sources_changed: bool) -> bool: ...
 
@@ -190,7 +195,7 @@ class Recorder(Protocol):
 
     def log_step(self, rec: StepRecord) -> None: ...
 
-    def end(self, result: dict[str, Any], events: list[Event]) -> None: ...
+    def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None: ...
 
 
 class NullRecorder:
@@ -205,5 +210,5 @@ class NullRecorder:
     def log_step(self, rec: StepRecord) -> None:
         return None
 
-    def end(self, result: dict[str, Any], events: list[Event]) -> None:
+    def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None:
         return None
