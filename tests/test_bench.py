@@ -307,7 +307,7 @@ def test_check_out_path(tmp_path):
         bench.check_out_path(out, resume=False, force=False)
     bench.check_out_path(out, resume=True, force=False)
     bench.check_out_path(out, resume=False, force=True)
-    with pytest.raises(bench.BenchError, match="not a directory"):
+    with pytest.raises(bench.BenchError, match="missing does not exist"):
         bench.check_out_path(tmp_path / "missing" / "r.csv", resume=False, force=False)
     with pytest.raises(bench.BenchError, match="name the .csv"):
         bench.check_out_path(tmp_path / "r.jsonl", resume=False, force=False)

@@ -87,3 +87,30 @@ def test_controllers_lists_parameters():
     assert r.exit_code == 0
     for key in ("sigma_deg", "source_kr", "rho0", "max_steps"):
         assert key in r.stdout
+
+
+def test_a_robot_dependent_bad_parameter_is_bad_input_and_writes_nothing(tmp_path):
+    rrd = tmp_path / "x.rrd"
+    r = runner.invoke(app, ["run", "paper_wall_gap", "--set", "source_rho0=0.5", "--record", str(rrd)])
+    assert r.exit_code == 2
+    assert r.stderr.startswith("error: source_rho0: must exceed R + robot radius")
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not rrd.exists()
+
+
+def test_a_bug_in_an_episode_is_not_reported_as_bad_input():
+    from ebapf_sim.controllers import ApfController, register
+    from ebapf_sim.controllers import registry as _registry
+
+    class Buggy(ApfController):
+        name = "test_buggy_value_error"
+
+        def act(self, obs):
+            raise ValueError("a bug, not a bad flag")
+
+    register(Buggy.name, Buggy)
+    try:
+        r = runner.invoke(app, ["run", "paper_collinear", "-c", Buggy.name, "--json"])
+    finally:
+        _registry._REGISTRY.pop(Buggy.name, None)
+    assert isinstance(r.exception, ValueError) and r.exit_code == 1

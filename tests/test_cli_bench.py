@@ -90,7 +90,7 @@ def test_bench_refuses_to_overwrite_results(tmp_path, world_file):
     (["{world}", "--set", "kr=abc"], "kr: expected float"),
     (["{world}", "--grid", "kr"], "--grid 'kr': expected KEY=V1,V2"),
     (["{world}", "--grid", "kr=1,2", "--set", "kr=3"], "--grid kr: also given with --set"),
-    (["{world}", "--out", "{tmp}/missing/r.csv"], "is not a directory"),
+    (["{world}", "--out", "{tmp}/missing/r.csv"], "missing does not exist"),
     (["--suite", "papers"], "unknown suite"),
     (["{world}", "--backend", "dask"], "--backend 'dask'"),
     (["{world}", "--address", "ray://x:10001"], "--address: only with --backend ray"),

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from ebapf_sim.bench.plan import BenchError
 from ebapf_sim.bench.stats import GroupSummary
+from ebapf_sim.fileio import UnwritablePathError, check_writable
 
 
 def plot_available() -> bool:
@@ -26,9 +26,10 @@ def check_plot_path(path: Path) -> None:
     """
     if not plot_available():
         raise BenchError("--plot needs matplotlib: pip install 'ebapf_sim[plot]'")
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise BenchError(f"--plot: cannot write {path}")
+    try:
+        check_writable(path)
+    except UnwritablePathError as exc:
+        raise BenchError(f"--plot: {exc}") from None
 
 
 def plot_summary(summaries: Sequence[GroupSummary], path: Path) -> None:

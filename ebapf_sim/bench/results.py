@@ -20,6 +20,7 @@ from typing import Any
 
 from ebapf_sim.bench.backends import check_backend, open_sweep
 from ebapf_sim.bench.plan import ROW_FIELDS, BenchError, Task, params_json
+from ebapf_sim.fileio import UnwritablePathError, check_writable
 
 Row = dict[str, Any]
 
@@ -39,13 +40,10 @@ def check_out_path(csv_path: Path, *, resume: bool, force: bool) -> None:
     if csv_path.suffix == ".jsonl":
         raise BenchError(f"--out {csv_path}: name the .csv file; the .jsonl file is written beside it")
     for path in (csv_path, jsonl_path(csv_path)):
-        if path.is_dir():
-            raise BenchError(f"--out: {path} is a directory")
-        parent = path.parent if str(path.parent) else Path(".")
-        if not parent.is_dir():
-            raise BenchError(f"--out: {parent} is not a directory")
-        if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
-            raise BenchError(f"--out: {path} is not writable")
+        try:
+            check_writable(path)
+        except UnwritablePathError as exc:
+            raise BenchError(f"--out: {exc}") from None
         if path.exists() and path.stat().st_size and not (resume or force):
             raise BenchError(f"--out: {path} already holds results; continue it with --resume or overwrite "
                              "it with --force")

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ebapf_sim.catalog import default_worlds_dir
 from ebapf_sim.cli.common import BadInput, err, fail, open_world, out
+from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.world import WorldError, load_world
 
 app = typer.Typer(help="List, show and validate world files.", no_args_is_help=True)
@@ -80,13 +81,13 @@ def worlds_generate(
     try:
         if kind not in KINDS:
             raise BadInput(f"--kind {kind!r}: choose from {', '.join(KINDS)}")
-        parent = out_file.parent if str(out_file.parent) else Path(".")
-        if out_file.is_dir() or not parent.is_dir():
-            raise BadInput(f"--out: cannot write {out_file}")
+        check_writable(out_file)
         if out_file.exists() and not force:
             raise BadInput(f"--out: {out_file} exists (overwrite it with --force)")
         world = generate_world(kind, seed, size_m=size)
-    except (BadInput, ValueError, RuntimeError) as exc:
+    except UnwritablePathError as exc:
+        raise fail(f"--out: {exc}") from None
+    except (BadInput, ValueError, RuntimeError) as exc:  # a bad kind or size; no solvable world for this seed
         raise fail(str(exc)) from None
     try:
         write_atomic(out_file, world.to_toml())
