@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ebapf_sim.controllers import ParamError, controller_class
+from ebapf_sim.controllers import ParamError, controller_class, param_names
 from ebapf_sim.episode import RESULT_FIELDS, SIM_KEYS, split_params
 from ebapf_sim.optimal import optimal_length
 from ebapf_sim.validate import did_you_mean
@@ -83,7 +83,7 @@ def param_sets(sets: Mapping[str, Any] | None, grid: Mapping[str, Sequence[Any]]
 
 def controller_keys(controller: str) -> frozenset[str]:
     """Parameter names an override may set for ``controller`` (its own and the simulation's)."""
-    return frozenset(SIM_KEYS) | {f.name for f in dataclasses.fields(controller_class(controller).Params)}
+    return frozenset(SIM_KEYS) | frozenset(param_names(controller_class(controller).Params))
 
 
 def check_keys(controllers: Sequence[str], keys: Iterable[str]) -> None:

@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 from rich.table import Table
 
 from ebapf_sim.cli.common import fmt, out
-from ebapf_sim.controllers import controller_class, controller_names
+from ebapf_sim.controllers import controller_class, controller_names, param_names
 
 
 def controllers() -> None:
     """List the registered controllers and their parameters with defaults."""
-    from ebapf_sim.episode import SimParams
+    from ebapf_sim.params import SimParams
 
     table = Table("controller", "parameter", "default", title="controllers (set with --set KEY=VALUE)")
-    for f in dataclasses.fields(SimParams):
-        table.add_row("(all)", f.name, fmt(f.default))
-    for name in controller_names():
-        p = controller_class(name).Params()
-        for f in dataclasses.fields(p):
-            table.add_row(name, f.name, fmt(getattr(p, f.name)))
+    rows = [("(all)", SimParams())] + [(name, controller_class(name).Params()) for name in controller_names()]
+    for name, defaults in rows:
+        for key in param_names(type(defaults)):
+            table.add_row(name, key, fmt(getattr(defaults, key)))
     out.print(table)

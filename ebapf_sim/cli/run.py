@@ -21,7 +21,8 @@ def run(
     controller: Annotated[str, typer.Option("--controller", "-c", help="Controller name: "
                                             "apf | ebapf | ... (see `ebapf controllers`).")] = "ebapf",
     seed: Annotated[int, typer.Option(help="Episode seed (drives sensor noise and the sources).")] = 0,
-    max_steps: Annotated[int | None, typer.Option(help="Control steps before giving up (default 4000).",
+    max_steps: Annotated[int | None, typer.Option(help="Control steps before giving up (default: automatic, "
+                                                  "at least 4000; the max_steps parameter).",
                                                   min=1)] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Parameter override KEY=VALUE "
                                                    "(repeatable); see the README for every key.")] = None,
