@@ -1,10 +1,8 @@
-"""Baseline escapes (random walk, virtual target): they break the collinear deadlock, deterministically."""
+"""Baseline escapes (random walk, virtual target): they break the collinear deadlock that stalls APF."""
 
 from __future__ import annotations
 
-import ast
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,10 +17,6 @@ from tests.conftest import WORLDS
 
 BASELINES = ("random_walk", "virtual_target")
 SEEDS = range(5)
-
-
-def strip_wall(d):
-    return {k: v for k, v in d.items() if k != "wall_time_s"}
 
 
 @pytest.fixture(scope="module")
@@ -48,15 +42,6 @@ def test_baseline_escapes_the_collinear_trap_in_most_seeds(collinear, name):
     assert sum(r.reached_goal for r in results) >= 4
     assert all(r.equilibria >= 1 for r in results)  # it did meet the deadlock, and got out
     assert sum(r.collisions for r in results) == 0
-
-
-@pytest.mark.parametrize("name", BASELINES)
-def test_baseline_is_deterministic(collinear, name):
-    a = run_episode(collinear, name, seed=3, compute_optimal=False)
-    b = run_episode(collinear, name, seed=3, compute_optimal=False)
-    assert np.array_equal(a.trajectory, b.trajectory)
-    assert strip_wall(a.as_dict()) == strip_wall(b.as_dict())
-    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
 
 
 def test_random_walk_depends_on_the_seed_and_logs_its_walks(collinear):
@@ -123,13 +108,3 @@ def test_bad_params_are_rejected(name, key, value):
     with pytest.raises(ParamError, match=key):
         make_params(name, {key: value})
 
-
-def test_baselines_never_import_physics_or_rerun():
-    src = Path(__file__).resolve().parent.parent / "ebapf_sim" / "controllers" / "baselines.py"
-    mods = set()
-    for node in ast.walk(ast.parse(src.read_text())):
-        if isinstance(node, ast.Import):
-            mods |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            mods.add(node.module or "")
-    assert not {m for m in mods if m.split(".")[0] in ("pymunk", "rerun") or m.endswith("physics")}

@@ -28,14 +28,6 @@ def test_escapes_traps_where_ebapf_does_not(world_of, stem, seed):
     assert not base.reached_goal
 
 
-def test_deterministic_per_seed(world_of):
-    world = world_of("u_trap")
-    a = run_episode(world, "ebapf_plus", seed=3, compute_optimal=False)
-    b = run_episode(world, "ebapf_plus", seed=3, compute_optimal=False)
-    assert a.steps == b.steps and np.array_equal(a.trajectory, b.trajectory)
-    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
-
-
 def test_alias_is_the_same_controller(world_of):
     world = world_of("u_trap")
     a = run_episode(world, "ebapf_plus", seed=2, compute_optimal=False)

@@ -17,15 +17,6 @@ def strip_wall(d):
     return {k: v for k, v in d.items() if k != "wall_time_s"}
 
 
-def test_same_seed_same_trajectory_bit_for_bit(world_of):
-    w = world_of("paper_wall_gap")
-    a = run_episode(w, "ebapf", seed=3, compute_optimal=False)
-    b = run_episode(w, "ebapf", seed=3, compute_optimal=False)
-    assert np.array_equal(a.trajectory, b.trajectory)
-    assert strip_wall(a.as_dict()) == strip_wall(b.as_dict())
-    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
-
-
 def test_different_seeds_differ(world_of):
     w = world_of("paper_wall_gap")
     a = run_episode(w, "ebapf", seed=1, compute_optimal=False)

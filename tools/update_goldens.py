@@ -2,9 +2,10 @@
 
 Usage: python tools/update_goldens.py [--check] [CASE_ID ...]
 
-Each case (see ``CASES`` in tests/test_goldens.py) is run with a RerunRecorder, the recording is
-read back with ``read_recording``, and the golden is written from what was read. Worlds that do not
-exist are skipped with a message. ``--check`` only prints the differences and exits 1 if any.
+Each case (see ``CASES`` in ebapf_sim/testing.py) is run with a RerunRecorder, the recording is
+read back with ``read_recording``, and the golden is written from what was read. A case whose world
+does not exist is an error (exit 2, nothing written). ``--check`` only prints the differences and
+exits 1 if any.
 """
 
 from __future__ import annotations
@@ -15,10 +16,7 @@ import pathlib
 import sys
 import tempfile
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from tests.test_goldens import CASES, GOLDEN_DIR, diff_golden, load_golden, record_case  # noqa: E402
+from ebapf_sim.testing import CASES, GOLDEN_DIR, ROOT, diff_golden, load_golden, record_case
 
 
 def main() -> int:
@@ -31,13 +29,16 @@ def main() -> int:
     if unknown:
         print(f"unknown case(s): {', '.join(unknown)}; known: {', '.join(known)}", file=sys.stderr)
         return 2
+    cases = [known[c] for c in args.cases] or CASES
+    missing = [c for c in cases if not c.world_path.exists()]
+    if missing:
+        for c in missing:
+            print(f"{c.world_path}: world of case {c.id} does not exist", file=sys.stderr)
+        return 2
     GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
     changed = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for case in [known[c] for c in args.cases] or CASES:
-            if not case.world_path.exists():
-                print(f"skip {case.id}: {case.world_path.relative_to(ROOT)} does not exist")
-                continue
+        for case in cases:
             new = record_case(case, pathlib.Path(tmp) / f"{case.id}.rrd")
             new.pop("_check")
             c = new["counts"]
