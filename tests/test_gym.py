@@ -386,9 +386,9 @@ def test_bad_arguments_are_one_line_errors(kwargs, error, message):
 def test_bad_actions_and_options():
     env = NavEnv("paper_collinear")
     env.reset(seed=0)
-    for bad in ([np.nan, 0.0], [1.0, 2.0, 3.0], [[1.0, 2.0]]):
+    for bad in ([np.nan, 0.0], [1.0, 2.0, 3.0], [[1.0, 2.0]], ["a", "b"], None):
         with pytest.raises(ValueError, match="action: expected 2 finite numbers"):
-            env.step(np.array(bad))
+            env.step(bad)
     with pytest.raises(ValueError, match="options"):
         env.reset(options={"start": [1, 1]})
     with pytest.raises(ParamError, match="unknown controller 'ebap'"):

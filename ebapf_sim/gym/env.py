@@ -184,7 +184,10 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._gym_obs(obs), self._info((), None)
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=float)
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            a = np.full(1, np.nan)
         if a.shape != (2,) or not np.isfinite(a).all():
             raise ValueError(f"action: expected 2 finite numbers (a force in N, robot frame), got {action!r}")
         ep = self.episode
