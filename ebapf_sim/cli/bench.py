@@ -40,7 +40,9 @@ from ebapf_sim.signals import sigterm_as_interrupt
 
 
 def bench_cmd(
-    worlds: Annotated[list[str] | None, typer.Argument(help="World files or names (default: --suite all).")] = None,
+    worlds: Annotated[list[str] | None, typer.Argument(help="World files or names, or grid maps (.map, .yaml: "
+                                                       "their seeded pair 0, see `ebapf worlds import`) "
+                                                       "(default: --suite all).")] = None,
     suite: Annotated[str | None, typer.Option(help="paper (worlds/paper_*.toml) | traps (every other world file "
                                               "except gen_*) | all (both); added to WORLDS.")] = None,
     controllers: ControllersOpt = DEFAULT_CONTROLLERS,

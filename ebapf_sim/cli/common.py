@@ -14,7 +14,8 @@ from rich.table import Table
 
 from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import controller_class
-from ebapf_sim.world import WorldError, WorldSpec, load_world
+from ebapf_sim.world import WorldError, WorldSpec
+from ebapf_sim.world import open_world as open_world_file
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -40,10 +41,49 @@ def fail(message: str) -> typer.Exit:
     return typer.Exit(2)
 
 
-def open_world(spec: str) -> WorldSpec:
-    """Load a world given as a path or a name (:func:`ebapf_sim.catalog.find_world`); a bad one is :class:`BadInput`."""
+_MAPS = "Grid maps (.map, .yaml)"
+StartOpt = Annotated[str | None, typer.Option("--start", metavar="X,Y", rich_help_panel=_MAPS,
+                                              help="Start (m, in the map's frame).")]
+GoalOpt = Annotated[str | None, typer.Option("--goal", metavar="X,Y", rich_help_panel=_MAPS,
+                                             help="Goal (m, in the map's frame).")]
+ScenOpt = Annotated[str | None, typer.Option("--scen", rich_help_panel=_MAPS, help="A MovingAI .scen file: start "
+                                             "and goal are the cell centres of its scenario --index.")]
+IndexOpt = Annotated[int | None, typer.Option("--index", min=0, rich_help_panel=_MAPS,
+                                              help="The --scen scenario (0-based).")]
+CellOpt = Annotated[float | None, typer.Option("--cell-m", rich_help_panel=_MAPS,
+                                               help="Metres per MovingAI cell (default 1).")]
+RadiusOpt = Annotated[float | None, typer.Option("--radius-m", rich_help_panel=_MAPS, help="Robot radius (m; "
+                                                 "default a quarter cell on a MovingAI map, 0.105 m on a ROS map).")]
+RaysOpt = Annotated[int | None, typer.Option("--rays", rich_help_panel=_MAPS, help="Sensor rays (default 36).")]
+RangeOpt = Annotated[float | None, typer.Option("--range-m", rich_help_panel=_MAPS,
+                                                help="Sensor range (m, default 3).")]
+
+
+def parse_xy(text: str, flag: str) -> tuple[float, float]:
+    """``"1.5,-2"`` -> ``(1.5, -2.0)``; anything else is bad input naming ``flag``."""
+    parts = text.split(",")
     try:
-        return load_world(find_world(spec))
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise BadInput(f"{flag}: expected X,Y in metres, got {text!r}") from None
+    return x, y
+
+
+def map_options(*, start: str | None = None, goal: str | None = None, scen: str | None = None,
+                index: int | None = None, cell_m: float | None = None, radius_m: float | None = None,
+                rays: int | None = None, range_m: float | None = None) -> dict[str, Any]:
+    """The grid-map flags that were given, as keyword arguments of :func:`ebapf_sim.world.open_world`."""
+    opts = {"start": None if start is None else parse_xy(start, "--start"),
+            "goal": None if goal is None else parse_xy(goal, "--goal"), "scen": scen, "index": index,
+            "cell_m": cell_m, "radius_m": radius_m, "rays": rays, "range_m": range_m}
+    return {k: v for k, v in opts.items() if v is not None}
+
+
+def open_world(spec: str, **map_opts: Any) -> WorldSpec:
+    """A world given as a path or a name (:func:`ebapf_sim.catalog.find_world`): a world file, or a grid map
+    imported with ``map_opts`` (:func:`ebapf_sim.world.open_world`); a bad one is :class:`BadInput`."""
+    try:
+        return open_world_file(find_world(spec), **map_opts)
     except WorldError as exc:
         raise BadInput(str(exc)) from None
 

@@ -17,13 +17,22 @@ from ebapf_sim.bench import GroupSummary, summarize
 from ebapf_sim.cli.common import (
     DEFAULT_CONTROLLERS,
     BadInput,
+    CellOpt,
     ControllersOpt,
+    GoalOpt,
+    IndexOpt,
+    RadiusOpt,
+    RangeOpt,
+    RaysOpt,
     RowCounter,
+    ScenOpt,
     Seed0Opt,
     SeedsOpt,
     SetOpt,
+    StartOpt,
     err,
     fail,
+    map_options,
     num,
     open_world,
     out,
@@ -39,7 +48,8 @@ from ebapf_sim.world import WorldSpec
 
 
 def compare(
-    world: Annotated[str, typer.Argument(help="World file (worlds/NAME.toml) or a world name.")],
+    world: Annotated[str, typer.Argument(help="World file (worlds/NAME.toml), a world name, or a grid map "
+                                        "(MovingAI .map, ROS .yaml; see the map options).")],
     controllers: ControllersOpt = DEFAULT_CONTROLLERS,
     seeds: SeedsOpt = 10,
     seed0: Seed0Opt = 0,
@@ -49,10 +59,13 @@ def compare(
                                                 "('auto': WORLD_compare_seedN.rrd).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print exactly one JSON object (summary and rows).")
                         ] = False,
+    start: StartOpt = None, goal: GoalOpt = None, scen: ScenOpt = None, index: IndexOpt = None,
+    cell_m: CellOpt = None, radius_m: RadiusOpt = None, rays: RaysOpt = None, range_m: RangeOpt = None,
 ) -> None:
     """Run controllers side by side on one world with the same seeds and compare them."""
     try:
-        w = open_world(world)
+        w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
+                                            radius_m=radius_m, rays=rays, range_m=range_m))
         names = parse_controllers(controllers)
         tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), [parse_sets(set_)])
         shared, rec_path = _open_shared_recording(record, w, seed0) if record is not None else (None, None)

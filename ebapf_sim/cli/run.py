@@ -10,14 +10,32 @@ from typing import Annotated, Any
 import typer
 
 from ebapf_sim.bench import jsonable_row
-from ebapf_sim.cli.common import BadInput, err, fail, open_world, out, parse_sets, progress
+from ebapf_sim.cli.common import (
+    BadInput,
+    CellOpt,
+    GoalOpt,
+    IndexOpt,
+    RadiusOpt,
+    RangeOpt,
+    RaysOpt,
+    ScenOpt,
+    StartOpt,
+    err,
+    fail,
+    map_options,
+    open_world,
+    out,
+    parse_sets,
+    progress,
+)
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.signals import sigterm_as_interrupt
 from ebapf_sim.world import WorldError
 
 
 def run(
-    world: Annotated[str, typer.Argument(help="World file (worlds/NAME.toml) or a world name.")],
+    world: Annotated[str, typer.Argument(help="World file (worlds/NAME.toml), a world name, or a grid map "
+                                        "(MovingAI .map, ROS .yaml; see the map options).")],
     controller: Annotated[str, typer.Option("--controller", "-c", help="Controller name: "
                                             "apf | ebapf | ... (see `ebapf controllers`).")] = "ebapf",
     seed: Annotated[int, typer.Option(help="Episode seed (drives sensor noise and the sources).")] = 0,
@@ -29,12 +47,15 @@ def run(
     record: Annotated[Path | None, typer.Option(help="Write a Rerun recording of every step to this "
                                                 ".rrd file ('auto': WORLD_CONTROLLER_seedN.rrd).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print exactly one JSON object (the result).")] = False,
+    start: StartOpt = None, goal: GoalOpt = None, scen: ScenOpt = None, index: IndexOpt = None,
+    cell_m: CellOpt = None, radius_m: RadiusOpt = None, rays: RaysOpt = None, range_m: RangeOpt = None,
 ) -> None:
     """Run one episode and print its result."""
     from ebapf_sim.episode import run_episode, split_params
 
     try:
-        w = open_world(world)
+        w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
+                                            radius_m=radius_m, rays=rays, range_m=range_m))
         overrides = parse_sets(set_)
         if max_steps is not None:
             overrides["max_steps"] = str(max_steps)

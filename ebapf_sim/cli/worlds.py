@@ -10,11 +10,26 @@ import typer
 from rich.table import Table
 
 from ebapf_sim.catalog import default_worlds_dir
-from ebapf_sim.cli.common import BadInput, err, fail, open_world, out
+from ebapf_sim.cli.common import (
+    BadInput,
+    CellOpt,
+    GoalOpt,
+    IndexOpt,
+    RadiusOpt,
+    RangeOpt,
+    RaysOpt,
+    ScenOpt,
+    StartOpt,
+    err,
+    fail,
+    map_options,
+    open_world,
+    out,
+)
 from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.world import WorldError, load_world
 
-app = typer.Typer(help="List, show and validate world files.", no_args_is_help=True)
+app = typer.Typer(help="List, show, validate, generate and import world files.", no_args_is_help=True)
 
 
 @app.command("list")
@@ -94,3 +109,68 @@ def worlds_generate(
     except OSError as exc:
         raise fail(f"--out: {out_file}: {exc.strerror or exc}") from None
     out.print(f"wrote {out_file} ({world.name}, {len(world.obstacles)} obstacles)")
+
+
+@app.command("import")
+def worlds_import(
+    map_file: Annotated[Path, typer.Argument(metavar="MAP", help="A MovingAI .map or a ROS map_server .yaml.")],
+    out_path: Annotated[Path, typer.Option("--out", help="World file to write (FILE.toml), or a directory "
+                                           "(created if missing) to write NAME.toml in; a directory for --pairs.")],
+    start: StartOpt = None, goal: GoalOpt = None, scen: ScenOpt = None, index: IndexOpt = None,
+    pairs: Annotated[int | None, typer.Option("--pairs", min=1, rich_help_panel="Grid maps (.map, .yaml)",
+                                              help="Draw N seeded start/goal pairs, one world each "
+                                              "(default without --start/--goal or --scen: one pair).")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, rich_help_panel="Grid maps (.map, .yaml)",
+                                      help="Seed of the drawn pairs.")] = 0,
+    cell_m: CellOpt = None, radius_m: RadiusOpt = None, rays: RaysOpt = None, range_m: RangeOpt = None,
+    force: Annotated[bool, typer.Option(help="Overwrite existing files.")] = False,
+) -> None:
+    """Import a grid map as world files (obstacles are the map's blocked cells, exactly)."""
+    from ebapf_sim.bench import write_atomic
+    from ebapf_sim.world import import_map
+
+    try:
+        opts = map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m, radius_m=radius_m,
+                           rays=rays, range_m=range_m)
+        if pairs is None and not {"start", "goal", "scen"} & opts.keys():
+            pairs = 1
+        to_dir = out_path.suffix.lower() != ".toml"
+        if to_dir:
+            if out_path.exists() and not out_path.is_dir():
+                raise BadInput(f"--out: {out_path} exists and is not a directory")
+            if not out_path.parent.is_dir():
+                raise BadInput(f"--out: directory {out_path.parent} does not exist")
+        else:
+            if (pairs or 1) > 1:
+                raise BadInput(f"--out: --pairs {pairs} writes {pairs} files: give a directory, not {out_path}")
+            _check_target(check_writable(out_path), force)
+        result = import_map(map_file, pairs=pairs, seed=seed, **opts)
+        targets = [out_path / f"{w.name}.toml" for w in result.worlds] if to_dir else [out_path]
+        for target in targets if to_dir and out_path.is_dir() else []:
+            _check_target(check_writable(target), force)
+    except UnwritablePathError as exc:
+        raise fail(f"--out: {exc}") from None
+    except (BadInput, WorldError) as exc:
+        raise fail(str(exc)) from None
+    try:
+        if to_dir:
+            out_path.mkdir(exist_ok=True)
+        for world, target in zip(result.worlds, targets, strict=True):
+            write_atomic(target, world.to_toml())
+    except OSError as exc:
+        raise fail(f"--out: {exc.filename or out_path}: {exc.strerror or exc}") from None
+    filled = (f", {result.filled_area_m2:g} m² in {result.filled_regions} unreachable region(s) filled"
+              if result.filled_regions else "")
+    out.print(f"{result.grid.detail}: blocked {result.blocked_area_m2:g} m²{filled}", soft_wrap=True)
+    for world, target in zip(result.worlds, targets, strict=True):
+        out.print(f"wrote {target} ({world.name}, {len(world.obstacles)} obstacles, {world.edges().shape[0]} edges; "
+                  f"start {_xy(world.robot.start)}, goal {_xy(world.goal.position)})", soft_wrap=True)
+
+
+def _check_target(target: Path, force: bool) -> None:
+    if target.exists() and not force:
+        raise BadInput(f"--out: {target} exists (overwrite it with --force)")
+
+
+def _xy(p: tuple[float, float]) -> str:
+    return f"{p[0]:g},{p[1]:g}"
