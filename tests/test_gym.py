@@ -16,6 +16,8 @@ from ebapf_sim.gym import ENV_ID, ControllerPolicy, NavEnv, RewardWeights, raste
 from ebapf_sim.world import WorldError, world_from_dict
 from tests.conftest import WORLDS
 
+FIXTURES = WORLDS.parent / "tests" / "fixtures"
+
 NORMALISE_HINT = "we recommend using a symmetric and normalized space"
 WRAPPED_HINT = "is different from the unwrapped version"
 
@@ -347,6 +349,32 @@ def test_polygon_mask_is_exact():
     star = np.column_stack([5.03 + radius * np.cos(k * np.pi / 7 + 0.1), 4.97 + radius * np.sin(k * np.pi / 7 + 0.1)])
     xs, ys = np.meshgrid((np.arange(100) + 0.5) / 10.0, 10.0 - (np.arange(100) + 0.5) / 10.0)
     assert np.array_equal(mask(star), shapely.contains_xy(shapely.Polygon(star), xs, ys))
+
+
+def test_grid_map_with_a_hole_is_drawn_as_shapely_sees_it():
+    env = NavEnv(FIXTURES / "lse_arena.yaml", render_mode="rgb_array")  # an arena: one wall region with a hole
+    assert any(o.holes for o in env.world.obstacles)
+    env.reset(seed=0)
+    frame = env.render()
+    r = env._raster
+    rows, cols = r.shape
+    xs, ys = np.meshgrid(r.xs, r.ys)
+    inside = np.zeros(r.shape, dtype=bool)
+    for o in env.world.obstacles:
+        inside |= shapely.contains_xy(o.polygon(), xs, ys)
+    assert r.obstacles.any() and (~r.obstacles).any()
+    assert np.array_equal(r.obstacles, inside)
+    assert frame.shape == (rows, cols, 3)
+
+
+def test_small_robot_on_a_large_map_stays_visible(world_of):
+    w = world_of("paper_wall_gap")
+    big = dataclasses.replace(w, bounds=(0.0, 0.0, 200.0, 201.0))  # 2.5 px/m: the robot would be 0.6 px wide
+    env = NavEnv(big, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert (frame == raster.ROBOT).all(axis=2).sum() >= 20  # a disc of radius MIN_DISC_PX, less the heading line
+    assert (frame == raster.GOAL).all(axis=2).sum() >= 20
 
 
 # -- bad input -------------------------------------------------------------------------------------

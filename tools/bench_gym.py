@@ -8,7 +8,7 @@ step; and, with ``rgb_array``, the one-off obstacle layer and the per-frame ``re
 
     python tools/bench_gym.py [--worlds paper_wall_gap,paper_complex] [--controller ebapf] [--repeats 5] [--json]
 
-A world is a name (``ebapf_sim.catalog.find_world``) or a world file.
+A world is a name (``ebapf_sim.catalog.find_world``), a world file or a grid map.
 """
 
 from __future__ import annotations

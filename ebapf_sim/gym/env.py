@@ -25,7 +25,7 @@ from ebapf_sim.params import SIM_KEYS
 from ebapf_sim.sensors import Scan, beam_angles
 from ebapf_sim.types import Command, Controller, ControlTrace, FieldImage, Observation, TaskInfo
 from ebapf_sim.validate import did_you_mean, require_nonnegative
-from ebapf_sim.world import WorldError, WorldSpec, load_world
+from ebapf_sim.world import WorldError, WorldSpec, open_world
 
 POLICY_NAME = "policy"
 """The ``controller`` field of a NavEnv episode's result when no controller is attached (:meth:`NavEnv.attach`)."""
@@ -50,12 +50,12 @@ class RewardWeights:
 
 
 def resolve_world(world: str | os.PathLike | WorldSpec) -> WorldSpec:
-    """A :class:`WorldSpec` as is; else the world file named by a path or a world name
+    """A :class:`WorldSpec` as is; else the world file or grid map named by a path or a world name
     (:func:`ebapf_sim.catalog.find_world`: ``./worlds``, ``$EBAPF_WORLDS``, the checkout's ``worlds/``)."""
     if isinstance(world, WorldSpec):
         return world
     if isinstance(world, str | os.PathLike):
-        return load_world(find_world(world))
+        return open_world(find_world(world))
     raise WorldError(repr(world), "world", "expected a world name, a path or a WorldSpec")
 
 
@@ -104,7 +104,8 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     Args:
         world: a world name (``paper_wall_gap``, looked up by :func:`ebapf_sim.catalog.find_world`), a path
-            to a world file, or a :class:`WorldSpec`.
+            to a world file or a grid map (imported with its defaults: :func:`ebapf_sim.world.open_world`),
+            or a :class:`WorldSpec` (e.g. from :func:`ebapf_sim.world.import_map` with options).
         params: simulation overrides (``dt``, ``substeps``, ``cell``, ``max_steps``; strings or values, as
             ``--set``), on top of the world's ``[controller]`` table. Controller parameters belong to the
             policy (``ControllerPolicy(name, params=...)``).

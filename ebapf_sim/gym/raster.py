@@ -1,10 +1,11 @@
-"""A numpy rasteriser for :class:`~ebapf_sim.gym.env.NavEnv`'s ``rgb_array`` frames (no display, no plotting library).
+"""A numpy rasteriser for :class:`~ebapf_sim.gym.env.NavEnv`'s ``rgb_array`` frames (no display, no plotting
+library).
 
 The image covers the world's bounds exactly, ``px_per_m`` pixels per metre, north up: pixel ``(row, col)``
 has its centre at ``x = xmin + (col + 0.5) / px_per_m``, ``y = ymax - (row + 0.5) / px_per_m``. Layers, from
-the bottom: free space, the true obstacles with their holes (which the robot does not know), the robot's occupancy grid
-(what it has seen), the path so far, the goal disc (radius = tolerance), the robot disc and a line from its
-centre along the sensor heading.
+the bottom: free space, the true obstacles with their holes (which the robot does not know), the robot's
+occupancy grid (what it has seen), the path so far, the goal disc (radius = tolerance), the robot disc and
+a line from its centre along the sensor heading (both discs at least ``MIN_DISC_PX`` pixels in radius).
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ from ebapf_sim.world import WorldSpec
 
 LONG_SIDE_PX = 512
 """Pixels along the longer side of the world's bounds."""
+
+MIN_DISC_PX = 3.0
+"""The smallest radius (pixels) the robot and the goal are drawn with."""
 
 FREE = (255, 255, 255)
 OBSTACLE = (200, 200, 200)
@@ -69,7 +73,14 @@ def polygon_mask(rings: Sequence[np.ndarray], shape: tuple[int, int], x0: float,
 
 
 class Raster:
-    """Draws frames of one world; the obstacle layer is computed once."""
+    """Draws frames of one world; the obstacle layer is computed once.
+
+    Attributes:
+        shape: ``(rows, cols)`` of the frames.
+        px_per_m: the scale.
+        obstacles: ``(rows, cols)`` bool, the pixels whose centre is inside an obstacle.
+        trail: ``(rows, cols)`` bool, the pixels of the path so far.
+    """
 
     def __init__(self, world: WorldSpec, long_side_px: int = LONG_SIDE_PX):
         xmin, ymin, xmax, ymax = world.bounds
@@ -82,11 +93,13 @@ class Raster:
         self.goal = world.goal.position
         self.goal_radius_m = world.goal.tolerance_m
         self.robot_radius_m = world.robot.radius_m
-        base = np.empty((rows, cols, 3), dtype=np.uint8)
-        base[...] = FREE
+        self.obstacles = np.zeros(self.shape, dtype=bool)
         for obstacle in world.obstacles:
             rings = [np.asarray(ring, dtype=float) for ring in obstacle.rings]
-            base[polygon_mask(rings, self.shape, xmin, ymax, self.px_per_m)] = OBSTACLE
+            self.obstacles |= polygon_mask(rings, self.shape, xmin, ymax, self.px_per_m)
+        base = np.empty((rows, cols, 3), dtype=np.uint8)
+        base[...] = FREE
+        base[self.obstacles] = OBSTACLE
         self._base = base
         self.trail = np.zeros(self.shape, dtype=bool)
         self._last: tuple[float, float] | None = None
@@ -127,8 +140,10 @@ class Raster:
 
     def _disc(self, img: np.ndarray, centre: np.ndarray | tuple[float, float], radius_m: float,
               colour: tuple[int, int, int]) -> None:
-        """Colour the pixels whose centre is within ``radius_m`` of ``centre`` (at least the centre's pixel)."""
+        """Colour the pixels whose centre is within ``radius_m`` of ``centre``; at least ``MIN_DISC_PX``
+        pixels of radius, so that the robot and the goal stay visible on a large map."""
         cx, cy = float(centre[0]), float(centre[1])
+        radius_m = max(radius_m, MIN_DISC_PX / self.px_per_m)
         cols = np.nonzero(np.abs(self.xs - cx) <= radius_m)[0]
         rows = np.nonzero(np.abs(self.ys - cy) <= radius_m)[0]
         if cols.size and rows.size:
