@@ -36,6 +36,7 @@ def test_apf_stalls_on_the_collinear_trap(collinear):
     assert all(run_episode(collinear, "apf", seed=s, compute_optimal=False).outcome == "stalled" for s in SEEDS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BASELINES)
 def test_baseline_escapes_the_collinear_trap_in_most_seeds(collinear, name):
     results = [run_episode(collinear, name, seed=s, compute_optimal=False) for s in SEEDS]

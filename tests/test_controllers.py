@@ -146,6 +146,7 @@ def test_classical_apf_stalls_on_paper_worlds(world_of, stem):
     assert any(e.kind == "equilibrium" for e in r.events)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", PAPER)
 def test_ebapf_escapes_paper_worlds(world_of, stem):
     results = [run_episode(world_of(stem), "ebapf", seed=s, compute_optimal=False) for s in range(4)]

@@ -88,6 +88,7 @@ _CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_a_spawned_interpreter_with_another_hash_seed_gives_the_same_runs():
     """Nothing may depend on str hashing or on state a forked worker would inherit."""
     here = os.environ.get("PYTHONHASHSEED", "random")

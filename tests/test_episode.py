@@ -102,6 +102,7 @@ def random_worlds(draw):
             "obstacles": obstacles}
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(data=random_worlds(), controller=st.sampled_from(["apf", "ebapf"]), seed=st.integers(0, 2**32 - 1))
 def test_random_valid_worlds_run_without_nan(data, controller, seed):
@@ -136,6 +137,7 @@ def test_world_controller_table_applies_where_it_can(tmp_path):
 
 # -- the stepping API ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_episode_steps_reproduce_run_episode_bit_for_bit(world_of):
     from ebapf_sim import Episode
 

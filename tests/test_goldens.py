@@ -23,6 +23,7 @@ def test_every_case_has_its_world_and_its_golden() -> None:
     assert stored == {c.id for c in CASES}, f"goldens without a case: {sorted(stored - {c.id for c in CASES})}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
 def test_golden(case: Case, tmp_path: pathlib.Path) -> None:
     assert case.world_path.exists(), f"{case.world_path} does not exist"

@@ -260,6 +260,7 @@ def test_interrupted_run_leaves_a_valid_readable_file(tmp_path, world_of):
     assert data.properties["result"]["outcome"] == "interrupted"
 
 
+@pytest.mark.slow
 def test_sigterm_leaves_a_valid_file(tmp_path):
     path = tmp_path / "term.rrd"
     script = textwrap.dedent(f"""
@@ -365,6 +366,7 @@ def test_log_step_before_begin_is_an_error(tmp_path):
 
 
 # -- the viewer -----------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.viewer
 @pytest.mark.skipif(not ICD.exists(), reason="needs Mesa's lavapipe Vulkan driver (mesa-vulkan-drivers)")
 @pytest.mark.skipif(not SHOT.exists(), reason=f"needs the screenshot tool {SHOT} (set EBAPF_RRD_SHOT to its path)")
