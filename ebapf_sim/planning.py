@@ -204,3 +204,22 @@ def bilinear(values: np.ndarray, u: float, v: float) -> tuple[float, float, floa
     du = (b - a) * (1 - fv) + (d - c) * fv
     dv = (c - a) * (1 - fu) + (d - b) * fu
     return val, du, dv
+
+
+def soften_blocked(d: np.ndarray, blocked: np.ndarray, step: float) -> np.ndarray:
+    """``d`` with each blocked cell next to a free one set to the least free neighbour's value plus ``step`` times
+    the step length in cells (the potential the robot feels at a wall rises like a steep clearance cost, not
+    like :data:`BLOCKED_COST`, so the force between a wall and a passage stays along the passage)."""
+    if not blocked.any():
+        return d
+    ny, nx = d.shape
+    free = np.where(blocked, np.inf, d)
+    best = np.full_like(d, np.inf)
+    pad = np.pad(free, 1, constant_values=np.inf)
+    for dy, dx, length in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2.0)), (1, -1, math.sqrt(2.0))):
+        for sy, sx in ((dy, dx), (-dy, -dx)):
+            np.minimum(best, pad[1 + sy:1 + sy + ny, 1 + sx:1 + sx + nx] + step * length, out=best)
+    out = d.copy()
+    soft = blocked & np.isfinite(best)
+    out[soft] = np.minimum(d[soft], best[soft])
+    return out

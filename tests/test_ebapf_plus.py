@@ -1,149 +1,191 @@
-"""ebapf_plus: escapes traps EB-APF cannot, deterministically, with its state exposed in the trace."""
+"""ebapf_plus: the navigation function's maths, escapes, a 1 m door with no contact, determinism, the trace."""
 
 import math
-import re
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from ebapf_sim.controllers import ParamError, make_controller, make_params
 from ebapf_sim.controllers.ebapf_plus import EbapfPlusParams
+from ebapf_sim.controllers.ebapf_plus.navigation import NavigationFunction
 from ebapf_sim.episode import run_episode
+from ebapf_sim.field import IMAGE_SIDE
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.planning import (
+    BLOCKED_COST,
+    Heuristic,
+    PlanGrid,
+    bilinear,
+    clearance_cost,
+    soften_blocked,
+    window_distances,
+)
 from ebapf_sim.types import NullRecorder
-from ebapf_sim.worldgen import generate_world
-
-EXTRA_KEYS = {"mode", "minima", "follow_dir", "stuck_point", "stuck_distance_m", "followed_point", "f_vortex",
-              "f_hold", "f_mem", "follow_budget_m", "followed_m", "leave_bound_m"}
+from ebapf_sim.world import world_from_dict
 
 
-@pytest.mark.parametrize("stem", ["u_trap", "staggered_walls"])
-@pytest.mark.parametrize("seed", [0, 1])
-def test_escapes_traps_where_ebapf_does_not(world_of, stem, seed):
+def door_world(door_m: float = 1.0) -> object:
+    """Two 8 x 6 m rooms side by side; the wall between them (x in [8, 8.2]) has one door of ``door_m``
+    at y in [1, 1 + door_m]; start and goal face each other across the wall, far from the door."""
+    y0, y1 = 1.0, 1.0 + door_m
+    return world_from_dict({
+        "name": "door", "bounds": [0.0, 0.0, 16.2, 6.0],
+        "robot": {"start": [4.0, 4.5]}, "goal": {"position": [12.0, 4.5]},
+        "obstacles": [{"polygon": [[8.0, 0.0], [8.2, 0.0], [8.2, y0], [8.0, y0]]},
+                      {"polygon": [[8.0, y1], [8.2, y1], [8.2, 6.0], [8.0, 6.0]]}],
+    })
+
+
+# -- the planning maths -----------------------------------------------------------------------------------------
+
+def test_window_distances_are_octile_on_a_free_grid():
+    cost = np.ones((7, 9))
+    d, path = window_distances(cost, 0.5, np.array([0]), np.array([0.0]), start=6 * 9 + 8)
+    j, i = np.mgrid[0:7, 0:9]
+    octile = 0.5 * (np.maximum(i, j) + (math.sqrt(2) - 1) * np.minimum(i, j))
+    assert np.allclose(d, octile, atol=1e-9)
+    assert path[0] == 6 * 9 + 8 and path[-1] == 0
+    assert len(path) == 9  # 6 diagonal steps and 2 straight ones, endpoints included
+
+
+def test_sources_start_at_their_values_and_costs_weight_edges():
+    cost = np.ones((1, 5))
+    cost[0, 2] = 3.0  # entering and leaving cell 2 costs (1 + 3) / 2 per cell
+    d, _ = window_distances(cost, 1.0, np.array([0, 4]), np.array([10.0, 0.5]), start=0)
+    assert d[0, 4] == pytest.approx(0.5)
+    assert d[0, 3] == pytest.approx(1.5)
+    assert d[0, 2] == pytest.approx(3.5)
+    assert d[0, 1] == pytest.approx(5.5)
+    assert d[0, 0] == pytest.approx(min(10.0, 6.5))
+
+
+def test_clearance_cost_law():
+    c = clearance_cost(np.array([-0.01, 0.0, 0.125, 0.25, 1.0]), 0.25, 2.0)
+    assert c.tolist() == pytest.approx([BLOCKED_COST, 3.0, 1.5, 1.0, 1.0])
+    assert clearance_cost(np.array([0.1]), 0.25, 0.0).tolist() == [1.0]
+
+
+def test_heuristic_is_straight_line_until_learned_and_only_rises():
+    g = PlanGrid.over((0.0, 0.0, 4.0, 4.0), 1.0)
+    h = Heuristic(g, (0.5, 0.5))
+    assert h.values(0, 4, 0, 4)[3, 3] == pytest.approx(math.hypot(3, 3))
+    h.learn(3, 3, np.array([[10.0]]))
+    h.learn(3, 3, np.array([[7.0]]))
+    assert h.values(3, 4, 3, 4)[0, 0] == pytest.approx(10.0)
+    assert h.values(0, 1, 0, 1)[0, 0] == pytest.approx(0.0)
+
+
+def test_bilinear_is_exact_on_a_plane():
+    jj, ii = np.mgrid[0:4, 0:5]
+    plane = 2.0 * ii - 3.0 * jj + 1.0
+    val, du, dv = bilinear(plane, 2.3, 1.6)
+    assert (val, du, dv) == pytest.approx((2.0 * 2.3 - 3.0 * 1.6 + 1.0, 2.0, -3.0))
+
+
+def test_soften_blocked_caps_the_jump_at_a_wall():
+    d = np.array([[1.0, 2.0, 500.0]])
+    out = soften_blocked(d, np.array([[False, False, True]]), 0.3)
+    assert out[0].tolist() == pytest.approx([1.0, 2.0, 2.3])
+
+
+def test_navigation_goes_round_a_known_wall():
+    bounds = (0.0, 0.0, 10.0, 10.0)
+    grid = OccupancyGrid(bounds, 0.1)
+    goal = np.array([8.0, 5.0])
+    nav = NavigationFunction(bounds=bounds, goal=goal, robot_radius_m=0.25, map_cell_m=0.1, clearance_weight=2.0)
+    nav.see_range(np.array([3.0]))
+    nav.replan(2.0, 5.0, grid)
+    d, gx, gy = nav.sample(2.0, 5.0)
+    assert d == pytest.approx(6.0, rel=0.03)  # nothing known: the straight line (octile metric, at most +8 %)
+    assert gx < 0 and abs(gy) < 0.5 * abs(gx)  # -grad D points at the goal
+    grid.mark_points(np.column_stack([np.full(41, 5.05), np.linspace(3.0, 7.0, 41)]))  # a wall x=5, y in [3, 7]
+    assert nav.stale(2.0, 5.0, grid, grid.n_occupied) == "new obstacles on the path"
+    nav.replan(2.0, 5.0, grid)
+    d2, _, _ = nav.sample(2.0, 5.0)
+    detour = 2 * math.hypot(3.0, 2.3)  # round an end of the wall, clear of it
+    assert detour - 0.3 < d2 < detour + 1.5
+    assert np.min(np.abs(nav.path[:, 1] - 5.0)[np.abs(nav.path[:, 0] - 5.05) < 0.2]) > 2.0 + 0.25
+
+
+# -- outcomes ---------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("stem", ["u_trap", "u_trap_deep", "staggered_walls"])
+def test_escapes_traps_larger_than_R_with_no_contact(world_of, stem):
     world = world_of(stem)
-    plus = run_episode(world, "ebapf_plus", seed=seed, compute_optimal=False)
+    plus = run_episode(world, "ebapf_plus", seed=0)
     assert plus.reached_goal, plus.outcome
     assert plus.collisions == 0
-    base = run_episode(world, "ebapf", seed=seed, max_steps=plus.steps + 500, compute_optimal=False)
+    base = run_episode(world, "ebapf", seed=0, max_steps=plus.steps + 500)
     assert not base.reached_goal
 
 
-def test_alias_is_the_same_controller(world_of):
+def test_a_one_metre_door_is_passable_with_no_contact():
+    world = door_world(1.0)
+    plus = run_episode(world, "ebapf_plus", seed=0, max_steps=3000)
+    assert plus.reached_goal, plus.outcome
+    assert plus.collisions == 0 and plus.min_clearance_m > 0.05
+    through = plus.trajectory[np.abs(plus.trajectory[:, 0] - 8.1) < 0.05]
+    assert through.shape[0] and np.all((through[:, 1] > 1.25) & (through[:, 1] < 1.75))  # through the door
+    paper = run_episode(world, "ebapf", seed=0, max_steps=3000)  # rho0 = 1 m: the door is a ridge of its field
+    assert not paper.reached_goal
+
+
+def test_a_door_narrower_than_the_robot_is_not_forced():
+    plus = run_episode(door_world(0.45), "ebapf_plus", seed=0, max_steps=1500)
+    assert not plus.reached_goal and plus.collisions == 0
+
+
+def test_deterministic_per_seed(world_of):
     world = world_of("u_trap")
-    a = run_episode(world, "ebapf_plus", seed=2, compute_optimal=False)
-    b = run_episode(world, "ebapf_mem", seed=2, compute_optimal=False)
-    assert b.controller == "ebapf_mem"
-    assert np.array_equal(a.trajectory, b.trajectory)
+    a = run_episode(world, "ebapf_plus", seed=3)
+    b = run_episode(world, "ebapf_plus", seed=3)
+    assert a.steps == b.steps and np.array_equal(a.trajectory, b.trajectory)
+    assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events]
 
 
-def test_defaults_and_validation():
+# -- parameters, trace, image -----------------------------------------------------------------------------------
+
+def test_defaults_and_validation(world_of):
     p = make_params("ebapf_plus")
-    assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0
-    assert make_params("ebapf_plus", {"follow_vortex": "3.5"}).follow_vortex == 3.5
-    assert make_params("ebapf_plus", {"border_reverse": "false"}).border_reverse is False
-    assert make_params("ebapf_plus", {"leave_memory": "false"}).leave_memory is False
-    assert p.leave_memory is True and p.passage_probe_m == 2.5 and p.endpoint_jump_m > 0
-    assert p.wavefront_cell_m > 0 and make_params("ebapf_plus", {"wavefront_cell_m": "0"}).wavefront_cell_m == 0
-    bad = [{"follow_vortex": "-1"}, {"follow_vortex": "nan"}, {"mem_radius": "0"}, {"mem_radius_max": "0.5"},
-           {"follow_after": "0"}, {"follow_att_scale": "1.5"}, {"follow_tie": "1"}, {"leave_margin": "-0.1"},
-           {"follow_clearance": "3.0"}, {"goal_rep_radius": "-1"}, {"passage_follow_after": "-1"},
-           {"sigma_deg": "-5"}, {"follow_vortx": "1"}, {"endpoint_jump_m": "-1"}, {"endpoint_tie_m": "nan"},
-           {"leave_memory": "maybe"}, {"wavefront_cell_m": "-0.1"}, {"wavefront_look_m": "nan"},
-           {"wavefront_tie": "1"}]
-    for kw in bad:
+    assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0 and p.clearance_weight == 2.0
+    assert make_params("ebapf_plus", {"clearance_weight": "0"}).clearance_weight == 0.0
+    for kw in ({"clearance_weight": "-1"}, {"clearance_weight": "nan"}, {"q": "0"}, {"vanish": "never"},
+               {"max_equilibria": "-1"}, {"rho0": "1"}, {"follow_vortex": "2"}):
         with pytest.raises(ParamError):
             make_params("ebapf_plus", kw)
+    with pytest.raises(ValueError, match="rho_min"):  # the repulsion's range is half the robot radius
+        run_episode(world_of("u_trap"), "ebapf_plus", params={"rho_min": 0.2}, max_steps=5)
 
 
 class _Capture(NullRecorder):
-    """Keeps every trace; asks for the field image once, at the first step in follow mode."""
-
-    def __init__(self, ctrl):
-        self.ctrl = ctrl
-        self.traces = []
-        self.follow_image = None
-        self._want = True
+    def __init__(self, ctrl, at_step):
+        self.ctrl, self.at_step = ctrl, at_step
+        self.traces, self.image, self.pos = [], None, None
 
     def wants_field(self, step, grid_changed, sources_changed):
-        return self._want and self.ctrl.mode == "follow"
+        return step == self.at_step
 
     def log_step(self, rec):
         self.traces.append(rec.trace)
         if rec.field is not None:
-            saved, self.ctrl.minima = self.ctrl.minima, []
-            without = self.ctrl.field_image(SimpleNamespace(grid=rec.grid))
-            self.ctrl.minima = saved
-            self.follow_image = (rec.field, without, saved[0])
-            self._want = False
+            self.image, self.pos = rec.field, rec.position.copy()
 
 
-def test_trace_exposes_the_documented_state(world_of):
+def test_trace_viz_counters_and_field_image(world_of):
     ctrl = make_controller("ebapf_plus")
-    cap = _Capture(ctrl)
-    res = run_episode(world_of("u_trap"), ctrl, seed=0, recorder=cap, compute_optimal=False)
+    cap = _Capture(ctrl, at_step=50)
+    res = run_episode(world_of("u_trap"), ctrl, seed=0, recorder=cap)
     assert res.reached_goal
-    assert all(set(t.extra) >= EXTRA_KEYS for t in cap.traces)
-    modes = [t.extra["mode"] for t in cap.traces]
-    assert set(modes) == {"descent", "follow"}
     for t in cap.traces:
-        x = t.extra
         assert np.allclose(t.f_att + t.f_rep + t.f_src, t.f_total)
-        if not t.sources:  # f_src = paper sources + bumps + hold + vortex
-            assert np.allclose(t.f_src, x["f_vortex"] + x["f_hold"] + x["f_mem"])
-        if x["mode"] == "follow":
-            assert x["follow_dir"] in (-1, 1)
-            assert x["stuck_point"] is not None and math.isfinite(x["stuck_distance_m"])
-            assert x["leave_bound_m"] <= x["stuck_distance_m"]
-            assert np.linalg.norm(x["f_vortex"]) == pytest.approx(ctrl.params.follow_vortex)
-        else:
-            assert x["follow_dir"] == 0 and not np.any(x["f_vortex"]) and not np.any(x["f_hold"])
-    last = cap.traces[-1].extra["minima"]
-    assert last and all(len(m) == 4 and m[2] > 0 and m[3] >= 1 for m in last)
-    # the image shows the remembered minimum's bump (and nothing else changes far from it)
-    img, without, m = cap.follow_image
-    assert img.u.shape == img.fx.shape == without.u.shape and np.all(np.isfinite(img.u))
-    ix, iy = int((m.x - img.x0) / img.cell_m), int((m.y - img.y0) / img.cell_m)
-    diff = img.u.astype(float) - without.u.astype(float)
-    assert diff[iy, ix] > 0.1
-    assert diff[5, 5] == pytest.approx(0.0, abs=1e-5)
-
-
-# Generated worlds an earlier version lost: corridor 6 and 24 (a dead-end corner latched as a passage by a
-# 1 m probe: random sources forever), corridor 19 (passing the stuck point on the opposite corridor wall
-# counted as a loop).
-@pytest.mark.parametrize(("kind", "seed"), [("corridor", 6), ("corridor", 19), ("corridor", 24)])
-def test_generated_worlds_the_earlier_version_lost(kind, seed):
-    res = run_episode(generate_world(kind, seed), "ebapf_plus", seed=seed, compute_optimal=False)
-    assert res.reached_goal, res.outcome
-    assert res.collisions == 0
-
-
-def test_leave_memory_makes_the_leave_bound_fall():
-    """A follow from a minimum whose last follow left and led back must do better than that leave."""
-    res = run_episode(generate_world("maze", 14), "ebapf_plus", seed=14, compute_optimal=False)
-    ends = [re.search(r"([0-9.]+) m reachable, leave bound ([0-9.]+) m", e.detail) for e in res.events
-            if e.kind == "follow_end"]
-    assert ends and all(ends)
-    pairs = [(float(m.group(1)), float(m.group(2))) for m in ends]
-    assert all(bound <= reach for reach, bound in pairs)
-    assert any(bound < reach for reach, bound in pairs)  # the remembered leave was the binding bound
-    off = run_episode(generate_world("maze", 14), "ebapf_plus", seed=14, params={"leave_memory": False},
-                      compute_optimal=False)
-    assert all("leave bound" in e.detail for e in off.events if e.kind == "follow_end")
-    assert all(re.search(r"([0-9.]+) m reachable, leave bound \1 m", e.detail)
-               for e in off.events if e.kind == "follow_end")
-
-
-# (world, episode seed) pairs lost while the turning direction came from the local scan only: the follow
-# phase went back the way the robot had come (or a border reversal turned it onto the long way) and used
-# up its budget; the optimistic wavefront on the known map picks the way toward unexplored space.
-@pytest.mark.parametrize(("kind", "world_seed", "seed"), [("corridor", 22, 1), ("corridor", 9, 0), ("maze", 22, 0)])
-def test_wavefront_turning_choice(kind, world_seed, seed):
-    world = generate_world(kind, world_seed)
-    res = run_episode(world, "ebapf_plus", seed=seed, compute_optimal=False)
-    assert res.reached_goal, res.outcome
-    assert res.collisions == 0
-    assert any("optimistic shortest path" in e.detail for e in res.events if e.kind == "follow_start")
-    off = run_episode(world, "ebapf_plus", seed=seed, params={"wavefront_cell_m": 0}, max_steps=res.steps,
-                      compute_optimal=False)
-    assert not off.reached_goal
+        pts = dict(t.viz.points)["path"]
+        assert len(pts) >= 2 and all(len(p) == 2 for p in pts)
+    c = ctrl.counters()
+    assert c["equilibria"] == res.equilibria and c["sources_injected"] == res.sources_injected
+    assert 1 <= c["replans"] < res.steps / 3  # searched on the trigger, not every step
+    img = cap.image
+    assert max(img.u.shape) <= IMAGE_SIDE + 1 and np.all(np.isfinite(img.u))
+    # the attraction far from walls: the image's potential falls toward the goal along the path
+    goal = world_of("u_trap").goal.position
+    k = int((goal[0] - img.x0) / img.cell_m), int((goal[1] - img.y0) / img.cell_m)
+    assert img.u[k[1], k[0]] < img.u.mean()

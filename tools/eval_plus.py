@@ -1,20 +1,34 @@
-"""Evaluate ``ebapf_plus`` against ``apf`` and ``ebapf``: hand-made worlds and generated worlds.
+"""Evaluate ``ebapf_plus`` and its ablations: success, contacts, path ratio, steps and step cost per world set.
 
-Runs every world in ``worlds/`` for ``--seeds`` seeds (default 20) and ``--gen-seeds`` generated worlds
-per kind (default 25: seeds 0..24 of clutter, u-trap, corridor, maze; episode seed = world seed), with
-``--workers`` forked processes (default 2), and prints one row per world / kind and controller:
-success, median path ratio (path length / optimal length, failures count as +inf), contacts (sum),
-median steps. The default ``max_steps`` (4000) and every controller's default parameters are used.
+World sets (``--sets``, comma-separated):
 
-    python tools/eval_plus.py                       # everything (several minutes)
-    python tools/eval_plus.py --only worlds --seeds 5
-    python tools/eval_plus.py --only generated --controllers ebapf_plus --gen-seeds 10
-    python tools/eval_plus.py --controllers ebapf_plus --set leave_memory=false   # an ablation
+* ``worlds``: every ``worlds/*.toml`` file, ``--seeds`` episode seeds each;
+* ``gen``: generated worlds of every kind, world seeds ``--gen A:B`` (tuning: 0:100; held out:
+  100:200), one episode each (episode seed = world seed);
+* ``maps``: the world files matched by ``--maps GLOB`` (e.g. imported real maps), ``--seeds`` each.
+
+Controllers (``--controllers``): registered names, plus the ablations of ``ebapf_plus`` (each
+mechanism switched off, the rest unchanged): ``plus-no-nav`` (straight-line attraction instead of
+the navigation function: the paper's field with the short repulsion), ``plus-no-learn`` (the
+window's rim starts at straight-line distances), ``plus-no-sources`` (no paper source at an
+equilibrium), ``plus-no-repulsion`` (no obstacle repulsion), ``plus-no-clearance``
+(``clearance_weight = 0``). ``--ablation`` is short for ``ebapf_plus`` and all five.
+
+Rows: success with its Wilson 95 % interval, contacts (sum, and episodes with any), median path
+ratio over the successes (path / optimal), median steps, the mean wall time of a step (µs: whole
+episode / steps) and the median over episodes of the 99th percentile of the controller's own
+``act`` (µs). ``--json FILE`` writes every episode.
+
+    python tools/eval_plus.py --sets gen --gen 100:200 --ablation          # the held-out ablation
+    python tools/eval_plus.py --sets worlds --seeds 5 --controllers ebapf,ebapf_plus
+    python tools/eval_plus.py --sets maps --maps 'maps/*.toml' --seeds 2 --controllers apf,ebapf,ebapf_plus
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
+import json
 import math
 import statistics
 import sys
@@ -24,78 +38,124 @@ from multiprocessing import get_context
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-KINDS = ("clutter", "u-trap", "corridor", "maze")
+ABLATIONS = ("plus-no-nav", "plus-no-learn", "plus-no-sources", "plus-no-repulsion", "plus-no-clearance")
 
 
-def _job(job: tuple[str, str, int, str, tuple]) -> tuple[str, str, int, bool, float, int, int]:
+def make(name: str):
+    """A controller instance (or registered name) for a row label."""
+    from ebapf_sim.controllers import make_controller
+    from ebapf_sim.controllers.ebapf_plus import EbapfPlusController
+
+    if name not in ABLATIONS:
+        return make_controller(name)
+    if name == "plus-no-clearance":
+        ctrl = make_controller("ebapf_plus", {"clearance_weight": 0.0})
+        ctrl.name = name
+        return ctrl
+    flag = {"plus-no-nav": "NAVIGATION", "plus-no-learn": "LEARN", "plus-no-sources": "SOURCES",
+            "plus-no-repulsion": "REPULSION"}[name]
+    cls = type("Ablated", (EbapfPlusController,), {flag: False, "name": name})
+    return cls(cls.Params())
+
+
+def _job(job: tuple[str, str, int, str]) -> dict:
     from ebapf_sim.episode import run_episode
     from ebapf_sim.world import load_world
     from ebapf_sim.worldgen import generate_world
 
-    source, ref, seed, controller, overrides = job
-    world = load_world(ref) if source == "file" else generate_world(ref, seed)
-    label = Path(ref).stem if source == "file" else f"gen:{ref}"
-    r = run_episode(world, controller, seed=seed, params=dict(overrides) if overrides else None)
+    label, ref, seed, controller = job
+    world = generate_world(ref, seed) if label.startswith("gen:") else load_world(ref)
+    steps_t: list[float] = []
+    ctrl = make(controller)
+    act = ctrl.act
+
+    def timed(obs, _act=act):
+        t = time.perf_counter()
+        out = _act(obs)
+        steps_t.append(time.perf_counter() - t)
+        return out
+    ctrl.act = timed
+    r = run_episode(world, ctrl, seed=seed, compute_optimal=True)
+    wall = r.wall_time_s
     ratio = r.path_length_m / r.optimal_length_m if (r.reached_goal and r.optimal_length_m) else math.inf
-    return label, controller, seed, r.reached_goal, ratio, r.collisions, r.steps
+    return {"set": label, "world": r.world, "controller": controller, "seed": seed, "reached": r.reached_goal,
+            "outcome": r.outcome, "ratio": ratio, "contacts": r.collisions, "steps": r.steps,
+            "step_us": 1e6 * wall / max(r.steps, 1),
+            "act_p99_us": 1e6 * float(sorted(steps_t)[int(0.99 * (len(steps_t) - 1))]) if steps_t else math.nan}
 
 
-def _median(xs: list[float]) -> float:
-    return statistics.median(xs) if xs else math.nan
+def wilson(k: int, n: int) -> tuple[float, float]:
+    if n == 0:
+        return 0.0, 1.0
+    z = 1.959963984540054
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=20, help="seeds per world file")
-    ap.add_argument("--gen-seeds", type=int, default=25, help="generated worlds per kind")
-    ap.add_argument("--controllers", default="apf,ebapf,ebapf_plus")
-    ap.add_argument("--only", choices=("all", "worlds", "generated"), default="all")
-    ap.add_argument("--pattern", default="*", help="glob for world files (stem)")
+    ap.add_argument("--sets", default="worlds,gen")
+    ap.add_argument("--seeds", type=int, default=5, help="episode seeds per world file")
+    ap.add_argument("--gen", default="100:200", help="generated world seeds A:B (default: held out 100:200)")
+    ap.add_argument("--maps", default="", help="glob of world files for the maps set")
+    ap.add_argument("--controllers", default="ebapf,ebapf_plus")
+    ap.add_argument("--ablation", action="store_true", help="ebapf_plus and each of its mechanisms switched off")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
-                    help="ebapf_plus / ebapf_mem parameter override (ablations; repeatable)")
+    ap.add_argument("--json", default="", help="write every episode to this file")
     args = ap.parse_args(argv)
-    ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    sets = tuple(tuple(kv.split("=", 1)) for kv in args.overrides)
-    if any(len(kv) != 2 for kv in sets):
-        ap.error("--set: expected NAME=VALUE")
+    from ebapf_sim.worldgen import KINDS
 
-    def ov(c: str) -> tuple:
-        return sets if c in ("ebapf_plus", "ebapf_mem") else ()
-
-    jobs: list[tuple[str, str, int, str, tuple]] = []
-    if args.only in ("all", "worlds"):
-        for f in sorted((ROOT / "worlds").glob(f"{args.pattern}.toml")):
-            jobs += [("file", str(f), s, c, ov(c)) for c in ctrls for s in range(args.seeds)]
-    if args.only in ("all", "generated"):
-        jobs += [("gen", k, s, c, ov(c)) for k in KINDS for c in ctrls for s in range(args.gen_seeds)]
+    ctrls = ["ebapf_plus", *ABLATIONS] if args.ablation else [c.strip() for c in args.controllers.split(",") if c]
+    sets = [s.strip() for s in args.sets.split(",") if s.strip()]
+    jobs: list[tuple[str, str, int, str]] = []
+    if "worlds" in sets:
+        for f in sorted((ROOT / "worlds").glob("*.toml")):
+            jobs += [(f.stem, str(f), s, c) for c in ctrls for s in range(args.seeds)]
+    if "gen" in sets:
+        a, b = (int(v) for v in args.gen.split(":"))
+        jobs += [(f"gen:{k}", k, s, c) for k in KINDS for c in ctrls for s in range(a, b)]
+    if "maps" in sets:
+        files = sorted(glob.glob(args.maps))
+        if not files:
+            print(f"--maps: no file matches {args.maps!r}", file=sys.stderr)
+            return 2
+        jobs += [(Path(f).stem.rsplit("_", 1)[0], f, s, c) for f in files for c in ctrls for s in range(args.seeds)]
     t0 = time.perf_counter()
     with get_context("fork").Pool(args.workers) as pool:
         rows = pool.map(_job, jobs, chunksize=1)
-    by: dict[tuple[str, str], list] = defaultdict(list)
-    for label, c, seed, ok, ratio, coll, steps in rows:
-        by[(label, c)].append((seed, ok, ratio, coll, steps))
-    print(f"{'world / kind':22s} {'controller':11s} {'success':>9s} {'med ratio':>9s} {'contacts':>8s} "
-          f"{'med steps':>9s}  failed seeds")
-    overall: dict[str, list[int]] = defaultdict(lambda: [0, 0])
-    labels = list(dict.fromkeys(label for label, _ in by))
-    for label in labels:
-        for c in ctrls:
-            rs = by.get((label, c))
-            if not rs:
-                continue
-            n_ok = sum(r[1] for r in rs)
-            if label.startswith("gen:"):
-                overall[c][0] += n_ok
-                overall[c][1] += len(rs)
-            fails = [r[0] for r in rs if not r[1]]
-            print(f"{label:22s} {c:11s} {n_ok:4d}/{len(rs):<4d} {_median([r[2] for r in rs]):9.2f} "
-                  f"{sum(r[3] for r in rs):8d} {_median([r[4] for r in rs]):9.0f}  {fails if fails else ''}")
-        print()
-    for c, (ok, n) in overall.items():
-        print(f"generated overall      {c:11s} {ok:4d}/{n:<4d} ({100.0 * ok / n:.0f} %)")
-    print(f"\n{len(jobs)} episodes in {time.perf_counter() - t0:.0f} s with {args.workers} workers")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    by: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in rows:
+        by[(r["set"], r["controller"])].append(r)
+    print(f"{'set / world':26s} {'controller':18s} {'success':>8s} {'95 % CI':>11s} {'contacts':>9s} "
+          f"{'med ratio':>9s} {'med steps':>9s} {'us/step':>8s} {'act p99':>8s}")
+    total: dict[str, list[dict]] = defaultdict(list)
+    for (label, c), rs in sorted(by.items()):
+        total[c] += rs
+        print(_row(label, c, rs))
+    print()
+    for c in ctrls:
+        print(_row("ALL", c, total[c]))
+    print(f"\n{len(rows)} episodes in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
+
+
+def _row(label: str, c: str, rs: list[dict]) -> str:
+    k = sum(r["reached"] for r in rs)
+    lo, hi = wilson(k, len(rs))
+    ratios = [r["ratio"] for r in rs if r["reached"]]
+    contacts = sum(r["contacts"] for r in rs)
+    touched = sum(r["contacts"] > 0 for r in rs)
+    med = f"{statistics.median(ratios):.2f}" if ratios else "-"
+    p99 = [r["act_p99_us"] for r in rs if not math.isnan(r["act_p99_us"])]
+    return (f"{label:26s} {c:18s} {k:>3d}/{len(rs):<4d} {100 * lo:4.0f}-{100 * hi:3.0f} % {contacts:>4d} ({touched})"
+            f" {med:>9s} {statistics.median(r['steps'] for r in rs):>9.0f} "
+            f"{statistics.fmean(r['step_us'] for r in rs):>8.0f} "
+            f"{(statistics.median(p99) if p99 else math.nan):>8.0f}")  # median over episodes
 
 
 if __name__ == "__main__":

@@ -5,12 +5,19 @@ The field (``r`` the robot radius, ``D`` the navigation function of
 
 * attraction: the paper's capped quadratic applied to ``D`` instead of the straight-line distance,
   ``U_att = ka D^2 / 2`` for ``D <= d_max``, then ``ka d_max^2 / 2 + q (D - d_max)``; its force
-  ``-U_att'(D) grad D`` drives the robot along the cheapest known way to the goal (unknown space
-  counted free), which has no local minimum on what is known;
-* repulsion: Khatib's law with a range of ``r / 2`` and the gain at which it equals the full pull
-  ``q`` at half that range (``kr = q (r/2)^3 / 4``): a safety layer within a few centimetres of
-  the walls, which leaves the middle of a passage the robot fits in (a 1 m door for a 0.5 m
-  robot: 0.25 m on each side) free of repulsion, so the passage is not a ridge of the potential;
+  ``-U_att'(D) grad D / |grad D|`` (the paper's magnitude, ``ka D`` capped at ``q``, along the
+  steepest descent of ``D``; the exact gradient wherever no clearance cost applies, where
+  ``|grad D| = 1``) drives the robot along the cheapest known way to the goal (unknown space
+  counted free), which has no local minimum on what is known. Capping it at ``q`` is what lets the
+  repulsion below hold the robot off a wall that the plan leads into (a gap narrower than the
+  robot, tried because there is no other known way);
+* repulsion: Khatib's law with a range of ``r / 2`` and the gain at which, at half that range, it
+  equals the largest push the other terms can give, the full pull plus a capped source
+  (``kr = (q + source_fmax) (r/2)^3 / 4``), the clearance measured as if the robot were
+  half a map cell larger (a known cell's centre may lie that far behind the wall's surface): a
+  safety layer within a few centimetres of the walls, which leaves the middle of a passage the
+  robot fits in (a 1 m door for a 0.5 m robot: 0.25 m on each side) free of repulsion, so the
+  passage is not a ridge of the potential;
 * the paper's proximal source at every equilibrium that is still detected (with a fresh search
   of the navigation function there), exactly as :class:`~ebapf_sim.controllers.ebapf.EbapfController`.
 
@@ -22,6 +29,7 @@ outside it the heuristic's lower bound).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -66,14 +74,16 @@ class EbapfPlusController(EbapfController):
         return {"equilibria": self.equilibria, "sources_injected": self.sources_injected,
                 "replans": self.nav.replans if self.nav is not None else 0}
 
-    def _make_field(self, task: TaskInfo) -> PotentialField:
+    def _make_field(self, task: TaskInfo, map_cell_m: float = 0.0) -> PotentialField:
+        """The repulsion (and sources): range ``r / 2``, clearance measured from a disc of radius
+        ``r + s / 2`` (a known cell's centre may lie half a map cell ``s`` behind the wall it stands for)."""
         p = self.params
         rho0 = 0.5 * task.robot_radius_m
         if p.rho_min >= rho0:
             raise ValueError(f"rho_min: must be < half the robot radius = {rho0:g} m (the repulsion's range)")
-        kr = p.q * rho0 ** 3 / 4.0
+        kr = (p.q + p.source_fmax) * rho0 ** 3 / 4.0  # equals the largest virtual push at rho0 / 2
         fp = FieldParams(ka=p.ka, q=p.q, d_max=p.d_max, kr=kr, rho0=rho0, rho_min=p.rho_min)
-        return PotentialField(fp, robot_radius_m=task.robot_radius_m, source_fmax=p.source_fmax)
+        return PotentialField(fp, robot_radius_m=task.robot_radius_m + 0.5 * map_cell_m, source_fmax=p.source_fmax)
 
     # -- hooks ----------------------------------------------------------------------------------
     def before_sample(self, obs: Observation, events: list[Event]) -> bool:
@@ -82,6 +92,7 @@ class EbapfPlusController(EbapfController):
             return changed
         if self.nav is None:
             t = self.task
+            self.field = self._make_field(t, obs.grid.cell_m)
             self.nav = NavigationFunction(bounds=t.bounds, goal=t.goal, robot_radius_m=t.robot_radius_m,
                                           map_cell_m=obs.grid.cell_m, clearance_weight=self.params.clearance_weight,
                                           learn=self.LEARN)
@@ -123,7 +134,8 @@ class EbapfPlusController(EbapfController):
                                base.nearest)
         d, gx, gy = self.nav.sample(float(obs.position[0]), float(obs.position[1]))
         u, du = self.attraction(d)
-        return FieldSample(u, u_rep, base.u_src, np.array([-du * gx, -du * gy]), f_rep, base.f_src,
+        k = du / max(math.hypot(gx, gy), 1e-12)  # the paper's magnitude along -grad D
+        return FieldSample(u, u_rep, base.u_src, np.array([-k * gx, -k * gy]), f_rep, base.f_src,
                            base.clearance_m, base.nearest)
 
     def act(self, obs: Observation) -> tuple[Command, ControlTrace]:
@@ -153,10 +165,11 @@ class EbapfPlusController(EbapfController):
         D = self.nav.values_at(xs, ys)
         p = self.params
         u_att = capped_quadratic_array(D, p.ka, p.d_max, p.q)[0]
-        gy_, gx_ = np.gradient(u_att, full.cell_m) if min(ny, nx) > 1 else (np.zeros_like(u_att),) * 2
+        gy_, gx_ = np.gradient(D, full.cell_m) if min(ny, nx) > 1 else (np.zeros_like(D),) * 2
+        k = capped_quadratic_array(D, p.ka, p.d_max, p.q)[1] / np.maximum(np.hypot(gx_, gy_), 1e-12)
         u = u_att + rest_u
-        fx = -gx_ + rest_fx
-        fy = -gy_ + rest_fy
+        fx = -k * gx_ + rest_fx
+        fy = -k * gy_ + rest_fy
         return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
                           x0=full.x0, y0=full.y0, cell_m=full.cell_m)
 

@@ -12,9 +12,12 @@ Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor rang
   everything the robot can see before the next recentre lies inside the window.
 
 Replanning (D*-style trigger): the window is searched again only when there is no plan, when the
-robot leaves the central zone, when newly seen obstacle cells come within ``r + s/2 + c_ref + h``
-of the planned path (closer ones change the cost of a path cell; nothing farther can change the
-cheapest path, since known obstacles only add cost), or when asked (at an equilibrium).
+robot leaves the central zone, when it is more than two planning cells from the planned path (where
+two ways cost nearly the same, the descent of ``D`` may take the other one, whose cells the next
+test does not watch), when newly seen obstacle cells come within ``r + s/2 + c_ref + h``
+of a cell of the planned path than that cell's nearest known obstacle (only those change the cost
+of a path cell, by more than half a planning cell of clearance; nothing else can make the cheapest
+path dearer, since known obstacles only add cost), or when asked (at an equilibrium).
 """
 
 from __future__ import annotations
@@ -22,10 +25,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.planning import Heuristic, PlanGrid, bilinear, clearance_cost, clearance_map, window_distances
+from ebapf_sim.planning import (
+    BLOCKED_COST,
+    Heuristic,
+    PlanGrid,
+    bilinear,
+    clearance_cost,
+    clearance_map,
+    soften_blocked,
+    window_distances,
+)
 
 WINDOW_RANGES = 2.0  # window half-side in sensor ranges (see the module docstring)
 
@@ -43,14 +54,13 @@ class NavigationFunction:
         self.c_ref = self.r
         self.weight = float(clearance_weight)
         self.learn = learn
-        self.corridor_m = self.r + 0.5 * self.map_cell + self.c_ref + self.grid.h
         self.range_m = 0.0
         self.half = 0  # window half-side in planning cells
         self.window: tuple[int, int, int, int] | None = None  # j0, j1, i0, i1
         self.centre: tuple[int, int] = (0, 0)
         self.D: np.ndarray | None = None
         self.path = np.empty((0, 2))
-        self._to_path: np.ndarray | None = None  # distance (m) from each window cell to the path
+        self._path_reach = (np.empty((0, 2)), np.empty(0))  # path cells, and how near a new obstacle must come
         self.replans = 0
 
     # -- when to search again ------------------------------------------------------------------
@@ -66,27 +76,46 @@ class NavigationFunction:
         j, i = self.grid.cell(x, y)
         if max(abs(j - self.centre[0]), abs(i - self.centre[1])) > self.half // 2:
             return "left the window's centre"
-        if new_cells and self._to_path is not None:
+        path, reach = self._path_reach
+        if float(np.min((path[:, 0] - x) ** 2 + (path[:, 1] - y) ** 2)) > (2.0 * self.grid.h) ** 2:
+            return "left the planned path"
+        if new_cells:
             pts = grid.occupied_centers[grid.n_occupied - new_cells:]
-            g = self.grid
-            jj = ((pts[:, 1] - g.y0) / g.h).astype(np.intp) - self.window[0]
-            ii = ((pts[:, 0] - g.x0) / g.h).astype(np.intp) - self.window[2]
-            inside = (jj >= 0) & (jj < self._to_path.shape[0]) & (ii >= 0) & (ii < self._to_path.shape[1])
-            if inside.any() and float(self._to_path[jj[inside], ii[inside]].min()) <= self.corridor_m:
+            d2 = (pts[:, None, 0] - path[None, :, 0]) ** 2 + (pts[:, None, 1] - path[None, :, 1]) ** 2
+            if bool((d2 < (reach * np.abs(reach))[None, :]).any()):
                 return "new obstacles on the path"
         return ""
 
     # -- the search ----------------------------------------------------------------------------
     def replan(self, x: float, y: float, grid: OccupancyGrid) -> None:
+        """Search the window around ``(x, y)``; a search that raises the robot's own cost-to-go by more than the
+        window's half-side (the rim sits in a depression of the heuristic: a dead end larger than the window)
+        is repeated in a window twice as large, up to the whole world."""
         g = self.grid
-        self.half = max(2, math.ceil(WINDOW_RANGES * max(self.range_m, 2.0 * self.r) / g.h))
+        base = max(2, math.ceil(WINDOW_RANGES * max(self.range_m, 2.0 * self.r) / g.h))
         jc, ic = g.cell(x, y)
-        j0, j1 = max(0, jc - self.half), min(g.ny, jc + self.half + 1)
-        i0, i1 = max(0, ic - self.half), min(g.nx, ic + self.half + 1)
+        before = float(self.heuristic.values(jc, jc + 1, ic, ic + 1)[0, 0]) if self.learn else 0.0
+        half = base
+        while True:
+            self._search(x, y, grid, half)
+            d_here = float(self.D[jc - self.window[0], ic - self.window[2]])
+            whole = self.window == (0, g.ny, 0, g.nx)
+            if not self.learn or whole or d_here - before <= half * g.h:
+                break
+            half *= 2
+        self.half = base
+        self.replans += 1
+
+    def _search(self, x: float, y: float, grid: OccupancyGrid, half: int) -> None:
+        g = self.grid
+        jc, ic = g.cell(x, y)
+        j0, j1 = max(0, jc - half), min(g.ny, jc + half + 1)
+        i0, i1 = max(0, ic - half), min(g.nx, ic + half + 1)
         ny, nx = j1 - j0, i1 - i0
         dist = clearance_map(grid.occ, grid.cell_m, g, j0, j1, i0, i1, grid.x0, grid.y0,
                              self.r + 0.5 * self.map_cell + self.c_ref)
-        cost = clearance_cost(dist - self.r - 0.5 * self.map_cell, self.c_ref, self.weight)
+        clear = dist - self.r - 0.5 * self.map_cell
+        cost = clearance_cost(clear, self.c_ref, self.weight)
         # sources: the window's rim (where it is not the world's edge) at the heuristic's values
         rim = np.zeros((ny, nx), dtype=bool)
         if j0 > 0:
@@ -120,15 +149,15 @@ class NavigationFunction:
         D, path = window_distances(cost, g.h, src, vals, start)
         if self.learn:
             self.heuristic.learn(j0, i0, D)
-        self.D = D
+        self.D = soften_blocked(D, cost >= BLOCKED_COST, g.h * (1.0 + self.weight))
         self.window = (j0, j1, i0, i1)
         self.centre = (jc, ic)
         pj, pi = np.divmod(path, nx)
         self.path = np.column_stack([g.x0 + (pi + i0 + 0.5) * g.h, g.y0 + (pj + j0 + 0.5) * g.h])
-        on_path = np.ones((ny, nx), dtype=bool)
-        on_path[pj, pi] = False
-        self._to_path = ndimage.distance_transform_edt(on_path) * g.h
-        self.replans += 1
+        # a new obstacle cell changes the cost of a path cell only if it is nearer than the cell's nearest
+        # known obstacle and within the reach of the clearance cost (half a planning cell of slack)
+        reach = np.minimum(dist[pj, pi], self.r + 0.5 * self.map_cell + self.c_ref) - 0.5 * g.h
+        self._path_reach = (self.path, reach)
 
     # -- reading it ----------------------------------------------------------------------------
     def sample(self, x: float, y: float) -> tuple[float, float, float]:
