@@ -52,6 +52,7 @@ def rollout(env, policy, *, seed):
     rewards, infos = [], [info]
     while True:
         obs, reward, terminated, truncated, info = env.step(policy(obs))
+        assert env.observation_space.contains(obs)
         rewards.append(reward)
         infos.append(info)
         if terminated or truncated or policy.gave_up:

@@ -249,9 +249,12 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _gym_obs(self, obs: Observation) -> dict[str, np.ndarray]:
         space = self.observation_space
         goal = np.asarray(self.world.goal.position, dtype=float) - obs.position
-        parts = {"ranges": obs.scan.ranges, "goal": self.to_robot_frame(goal),
-                 "velocity": self.to_robot_frame(obs.velocity)}
-        return {k: np.clip(v, space[k].low, space[k].high).astype(np.float32) for k, v in parts.items()}
+        vectors = {"goal": self.to_robot_frame(goal), "velocity": self.to_robot_frame(obs.velocity)}
+        # the sensor keeps ranges in [0, range_m] (and rounding to float32 keeps them there); the vectors
+        # are clipped against rounding only (a rotation, the physics' speed clamp)
+        out = {k: np.clip(v, space[k].low, space[k].high).astype(np.float32) for k, v in vectors.items()}
+        out["ranges"] = obs.scan.ranges.astype(np.float32)
+        return out
 
     def _info(self, events: tuple, result: dict[str, Any] | None) -> dict[str, Any]:
         info = {"step": self.episode.steps, "distance_m": self._distance_m,
