@@ -391,3 +391,21 @@ def test_no_room_for_pairs(tmp_path):
     assert (err.key, err.message) == ("pairs", "no room for pairs: fewer than 2 cell centres with 0.25 m of "
                                                "clearance for the robot in the largest free region")
     assert import_map(path, pairs=1, radius_m=0.2).worlds  # 0.4 m < 0.5 m
+
+
+def test_recording_draws_every_ring(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from ebapf_sim.episode import run_episode
+    from ebapf_sim.recording import RerunRecorder
+    from tests.test_recording import static_columns
+
+    world = import_map(TINY, start=(2.5, 3.5), goal=(6.5, 5.5)).worlds[0]
+    path = tmp_path / "room.rrd"
+    run_episode(world, "apf", seed=0, max_steps=5, recorder=RerunRecorder(path))
+    strips = static_columns(RrdReader(str(path)))["/world/obstacles"]["LineStrips2D:strips"]
+    rings = [ring for o in world.obstacles for ring in o.rings]  # the frame, the room (its hole), the pillar
+    assert len(strips) == len(rings) == 3
+    for strip, ring in zip(strips, rings, strict=True):
+        assert strip[0] == strip[-1]
+        np.testing.assert_allclose(strip[:-1], ring, atol=1e-5)

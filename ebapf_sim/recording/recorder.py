@@ -301,8 +301,8 @@ class RerunRecorder:
             s.log(join_path(self.root, top), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
         s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
                                             radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
-        polys = [np.vstack([np.asarray(o.vertices, float), np.asarray(o.vertices[:1], float)])
-                 for o in world.obstacles]
+        polys = [np.vstack([np.asarray(ring, float), np.asarray(ring[:1], float)])
+                 for o in world.obstacles for ring in o.rings]  # outer rings, then holes
         s.log(p("obstacles"), rr.LineStrips2D(polys, radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
         r = world.robot.radius_m
         s.log(p("start"), rr.Points2D([world.robot.start], radii=0.5 * r, colors=[C_START], labels=["start"],
