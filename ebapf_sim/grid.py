@@ -4,9 +4,8 @@ Cell ``(iy, ix)`` covers ``x in [x0 + ix*cell, x0 + (ix+1)*cell)``, ``y in [y0 +
 the array is row-major with ``iy`` (world y) increasing with the row index. A cell is 1 once a
 beam has ended in it; unknown cells count as free. Cells are only ever added.
 
-Straight-line probes of the known map (:meth:`OccupancyGrid.free_run`,
-:meth:`OccupancyGrid.line_clearance`) measure distances to occupied cell *centres*, the points the
-potential field's repulsion is computed from.
+The straight-line probe of the known map (:meth:`OccupancyGrid.line_clearance`) measures distances
+to occupied cell *centres*, the points the potential field's repulsion is computed from.
 """
 
 from __future__ import annotations
@@ -112,36 +111,6 @@ class OccupancyGrid:
         if jj.shape[0] == 0:
             return np.empty((0, 2))
         return np.column_stack([self.x0 + (ii + ix0 + 0.5) * self.cell_m, self.y0 + (jj + iy0 + 0.5) * self.cell_m])
-
-    def free_run(self, start: np.ndarray | tuple[float, float], direction: np.ndarray | tuple[float, float],
-                 length_m: float, need_m: float) -> float:
-        """How far (at most ``length_m``) a disc of radius ``need_m`` can slide from ``start``.
-
-        The disc moves along the unit vector ``direction`` and stops where a known cell centre
-        first comes closer than ``need_m`` to its centre; 0 if one already is. ``free_run(...) >=
-        length_m`` says the whole straight run is free.
-        """
-        x, y = float(start[0]), float(start[1])
-        ux, uy = float(direction[0]), float(direction[1])
-        L = float(length_m)
-        if L <= 0.0:
-            return max(L, 0.0)
-        need = float(need_m)
-        cand = self.window(x + 0.5 * L * ux, y + 0.5 * L * uy, 0.5 * L + need + self.cell_m)
-        if cand.shape[0] == 0:
-            return L
-        rx, ry = cand[:, 0] - x, cand[:, 1] - y
-        a = rx * ux + ry * uy  # along the run
-        b2 = rx * rx + ry * ry - a * a  # squared distance off the line
-        close = b2 < need * need
-        if not close.any():
-            return L
-        half = np.sqrt(need * need - b2[close])
-        a = a[close]
-        ahead = a + half > 0.0  # the swept disc meets this cell
-        if not ahead.any():
-            return L
-        return min(L, max(0.0, float(np.min(a[ahead] - half[ahead]))))
 
     def line_clearance(self, start: np.ndarray | tuple[float, float], end: np.ndarray | tuple[float, float],
                        cap_m: float) -> float:

@@ -54,38 +54,6 @@ def test_window_search():
     assert g.window(9.0, 9.0, d + 0.1).shape[0] == 1
 
 
-def test_free_run_of_a_disc_toward_one_cell():
-    g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
-    g.mark_points(np.array([[5.05, 5.05]]))
-    start = np.array([2.05, 5.05])
-    assert g.free_run(start, (1.0, 0.0), 5.0, 0.5) == pytest.approx(2.5)  # head-on: stops need_m short
-    assert g.free_run(start, (1.0, 0.0), 2.0, 0.5) == 2.0  # the run ends before the cell
-    off = np.array([2.05, 5.35])  # 0.3 m off the line: the disc's rim meets it 0.4 m before abeam
-    assert g.free_run(off, (1.0, 0.0), 5.0, 0.5) == pytest.approx(3.0 - 0.4)
-    assert g.free_run(np.array([2.05, 5.6]), (1.0, 0.0), 5.0, 0.5) == 5.0  # passes 0.55 m away
-    assert g.free_run(np.array([5.3, 5.05]), (1.0, 0.0), 3.0, 0.5) == 0.0  # already too close
-    assert g.free_run(np.array([5.6, 5.05]), (1.0, 0.0), 3.0, 0.5) == 3.0  # moving away from it
-    assert OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1).free_run(start, (0.0, 1.0), 4.0, 0.5) == 4.0
-
-
-def test_free_run_agrees_with_a_fine_swept_disc():
-    rng = np.random.default_rng(5)
-    for _ in range(40):
-        g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
-        g.mark_points(rng.uniform(2.0, 8.0, size=(int(rng.integers(1, 30)), 2)))
-        start = rng.uniform(3.0, 7.0, 2)
-        theta = rng.uniform(-math.pi, math.pi)
-        u = np.array([math.cos(theta), math.sin(theta)])
-        need, length = float(rng.uniform(0.1, 0.8)), float(rng.uniform(0.5, 4.0))
-        run = g.free_run(start, u, length, need)
-        c = g.occupied_centers
-        t = np.linspace(0.0, length, 4001)
-        dist = np.hypot(*(start + t[:, None, None] * u - c[None]).transpose(2, 0, 1)).min(axis=1)
-        blocked = t[dist < need]
-        expected = float(blocked[0]) if blocked.shape[0] else length
-        assert run == pytest.approx(expected, abs=length / 4000 + 1e-9)
-
-
 def test_line_clearance_is_the_distance_from_the_segment():
     g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
     assert g.line_clearance((1.0, 1.0), (4.0, 1.0), 2.0) == 2.0  # nothing known: the cap
@@ -94,3 +62,17 @@ def test_line_clearance_is_the_distance_from_the_segment():
     assert g.line_clearance((1.05, 1.05), (2.05, 1.05), 5.0) == pytest.approx(math.hypot(1.0, 1.0))  # an end
     assert g.line_clearance((1.05, 1.05), (4.05, 1.05), 0.5) == 0.5  # capped
     assert g.line_clearance((3.05, 1.05), (3.05, 1.05), 5.0) == pytest.approx(1.0)  # a point
+
+
+def test_line_clearance_agrees_with_a_densely_sampled_segment():
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
+        g.mark_points(rng.uniform(1.0, 9.0, size=(int(rng.integers(1, 30)), 2)))
+        a, b = rng.uniform(2.0, 8.0, 2), rng.uniform(2.0, 8.0, 2)
+        cap = float(rng.uniform(0.5, 3.0))
+        t = np.linspace(0.0, 1.0, 4001)[:, None]
+        pts = a * (1.0 - t) + b * t
+        c = g.occupied_centers
+        dense = float(np.sqrt(((pts[:, None, :] - c[None]) ** 2).sum(-1).min()))
+        assert g.line_clearance(a, b, cap) == pytest.approx(min(cap, dense), abs=float(np.hypot(*(b - a))) / 4000)
