@@ -86,11 +86,19 @@ class GridMap:
 
     def x(self, column_edge: float) -> float:
         """x (m) of a vertical grid line counted from the left (``0 .. W``; fractions allowed)."""
-        return _metres(self.origin[0], column_edge, self.cell_m)
+        return float(self.xs(column_edge))
 
     def y(self, row_edge_from_bottom: float) -> float:
         """y (m) of a horizontal grid line counted from the bottom (``0 .. H``; fractions allowed)."""
-        return _metres(self.origin[1], row_edge_from_bottom, self.cell_m)
+        return float(self.ys(row_edge_from_bottom))
+
+    def xs(self, column_edges: np.ndarray | float) -> np.ndarray:
+        """:meth:`x` of an array of grid lines."""
+        return _metres(self.origin[0], column_edges, self.cell_m)
+
+    def ys(self, row_edges_from_bottom: np.ndarray | float) -> np.ndarray:
+        """:meth:`y` of an array of grid lines."""
+        return _metres(self.origin[1], row_edges_from_bottom, self.cell_m)
 
     def cell_centre(self, column: int, row_from_top: int) -> tuple[float, float]:
         """Centre (m) of the cell in ``column`` and ``row_from_top``."""
@@ -111,9 +119,9 @@ class GridMap:
         return column, self.rows - 1 - row_from_bottom
 
 
-def _metres(origin: float, k: float, cell_m: float) -> float:
+def _metres(origin: float, k: np.ndarray | float, cell_m: float) -> np.ndarray:
     """``origin + k * cell_m`` rounded to the nanometre, so that ``0.05 * 7`` reads ``0.35`` in a file."""
-    return float(np.round(origin + k * cell_m, 9)) + 0.0  # + 0.0: no negative zero
+    return np.round(origin + np.asarray(k, dtype=float) * cell_m, 9) + 0.0  # + 0.0: no negative zero
 
 
 def read_grid_map(path: str | os.PathLike, *, cell_m: float | None = None) -> GridMap:

@@ -149,14 +149,17 @@ def import_map(path: str | os.PathLike, *, start: tuple[float, float] | None = N
                         range_m=SensorSpec().range_m if range_m is None else _check_positive(source, "range_m",
                                                                                              range_m))
     labels, _ = ndimage.label(~grid.blocked)  # 4-connected free regions, 1..n (0: blocked)
-    cspace = _configuration_space(grid, ~grid.blocked, _inflated(radius) / s)
+    free = _union(~grid.blocked)
+    cspace = _shrink(free, _inflated(radius) / s)
     stem = Path(source).stem
     if placement == "pairs":
         if cspace.is_empty:
             raise WorldError(source, "radius_m", f"the robot (radius {radius:g} m) fits nowhere in the free space")
         piece = max(shapely.get_parts(cspace), key=lambda p: p.area)
         kept = _label_at(grid, labels, _to_metres(grid, piece.representative_point().coords[0]))
-        placements = _draw_pairs(source, grid, labels == kept, piece, radius, pairs, seed)
+        keep = labels == kept
+        kept_free = free if keep.sum() == (~grid.blocked).sum() else _union(keep)
+        placements = _draw_pairs(source, grid, keep, kept_free, piece, radius, pairs, seed)
         placements = [(a, b, f"{stem}_pair{k}", f"seeded pair {k} of seed {seed}")
                       for k, (a, b) in enumerate(placements)]
     else:
@@ -324,7 +327,7 @@ def _obstacles(grid: GridMap, mask: np.ndarray) -> list[dict]:
 
 
 def _to_metres_ring(grid: GridMap, ring: np.ndarray) -> list[list[float]]:
-    return [[grid.x(int(x)), grid.y(int(y))] for x, y in ring]
+    return np.column_stack([grid.xs(ring[:, 0]), grid.ys(ring[:, 1])]).tolist()
 
 
 def _to_metres(grid: GridMap, point) -> tuple[float, float]:
@@ -343,11 +346,11 @@ def _inflated(radius_m: float) -> float:
     return inflation_radius(radius_m)
 
 
-def _configuration_space(grid: GridMap, free: np.ndarray, shrink_cells: float) -> shapely.Geometry:
-    """Free space (lattice units, the map's border a wall) shrunk by ``shrink_cells``."""
+def _shrink(free: shapely.Geometry, shrink_cells: float) -> shapely.Geometry:
+    """Free space (lattice units; outside it, the map's border included, is wall) shrunk by ``shrink_cells``."""
     from ebapf_sim.optimal import QUAD_SEGS
 
-    return _union(free).buffer(-shrink_cells, quad_segs=QUAD_SEGS)
+    return free.buffer(-shrink_cells, quad_segs=QUAD_SEGS)
 
 
 def _label_at(grid: GridMap, labels: np.ndarray, point) -> int:
@@ -355,10 +358,10 @@ def _label_at(grid: GridMap, labels: np.ndarray, point) -> int:
     return int(labels[row, column])
 
 
-def _draw_pairs(source: str, grid: GridMap, keep: np.ndarray, piece: shapely.Geometry, radius: float,
-                pairs: int, seed: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+def _draw_pairs(source: str, grid: GridMap, keep: np.ndarray, kept_free: shapely.Geometry, piece: shapely.Geometry,
+                radius: float, pairs: int, seed: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """Seeded start/goal cell centres in ``piece`` with clearance >= ``radius`` (see :func:`import_map`)."""
-    roomy = _configuration_space(grid, keep, _inflated(2.0 * radius) / grid.cell_m)
+    roomy = _shrink(kept_free, _inflated(2.0 * radius) / grid.cell_m)
     rows, cols = np.nonzero(keep)
     x, y = cols + 0.5, grid.rows - rows - 0.5  # lattice cell centres
     shapely.prepare(piece)
@@ -389,7 +392,7 @@ def _draw_pairs(source: str, grid: GridMap, keep: np.ndarray, piece: shapely.Geo
 def _check_reachable(source: str, grid: GridMap, keep: np.ndarray, radius: float, a, b) -> None:
     """The goal must be in the start's connected piece of configuration space (the free space shrunk by
     the radius; shapely's arcs make that piece a hair larger than the truth, never smaller)."""
-    cspace = _configuration_space(grid, keep, radius / grid.cell_m)
+    cspace = _shrink(_union(keep), radius / grid.cell_m)
     pa, pb = shapely.points([_to_lattice(grid, a), _to_lattice(grid, b)])
     for piece in shapely.get_parts(cspace):
         if shapely.dwithin(piece, pa, 1e-9):
