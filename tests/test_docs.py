@@ -1,9 +1,8 @@
 """The README documents what the code does: every parameter, and the test command CI runs."""
 
-import dataclasses
 import re
 
-from ebapf_sim.controllers import controller_class, controller_names
+from ebapf_sim.controllers import controller_class, controller_names, param_names
 from ebapf_sim.episode import SimParams
 from tests.conftest import ROOT
 
@@ -14,9 +13,9 @@ def test_every_parameter_is_documented_with_its_default():
     classes = [SimParams] + [controller_class(n).Params for n in controller_names()]
     for cls in classes:
         inst = cls()
-        for f in dataclasses.fields(cls):
-            row = f"| `{f.name}` | `{getattr(inst, f.name)!r}` |"
-            assert row in README, f"README lacks the row for {cls.__name__}.{f.name} (run tools/param_table.py)"
+        for name in param_names(cls):
+            row = f"| `{name}` | `{getattr(inst, name)!r}` |"
+            assert row in README, f"README lacks the row for {cls.__name__}.{name} (run tools/param_table.py)"
 
 
 def test_ci_runs_the_readme_test_command():
