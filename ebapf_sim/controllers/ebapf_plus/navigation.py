@@ -2,9 +2,10 @@
 
 Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor range):
 
-* planning cell ``h = max(r / 2, s)``: a passage of width ``2 r + delta`` leaves a band of width
+* planning cell ``h = max(r, s)``: a passage of width ``2 r + delta`` leaves a band of width
   ``delta - s`` for the robot's centre on the known map, which holds a cell centre once
-  ``delta >= h + s`` (a 1 m door for a 0.5 m robot: ``delta = 0.5 m >= 0.225 m``);
+  ``delta >= h + s`` (a 1 m door for a 0.5 m robot: ``delta = 0.5 m >= 0.35 m``); half that cell
+  plans the same paths on the test worlds at four times the cost of a search;
 * clearance reference ``c_ref = r``: a cell at least one robot radius clear of every known
   obstacle costs nothing extra;
 * window half-side ``2 L``: the plan is recentred when the robot is half a window side from its
@@ -39,6 +40,7 @@ from ebapf_sim.planning import (
 )
 
 WINDOW_RANGES = 2.0  # window half-side in sensor ranges (see the module docstring)
+PLAN_CELL_RADII = 1.0  # planning cell in robot radii (see the module docstring)
 
 
 class NavigationFunction:
@@ -48,7 +50,7 @@ class NavigationFunction:
                  map_cell_m: float, clearance_weight: float, learn: bool = True):
         self.r = float(robot_radius_m)
         self.map_cell = float(map_cell_m)
-        self.grid = PlanGrid.over(bounds, max(0.5 * self.r, self.map_cell))
+        self.grid = PlanGrid.over(bounds, max(PLAN_CELL_RADII * self.r, self.map_cell))
         self.goal = (float(goal[0]), float(goal[1]))
         self.heuristic = Heuristic(self.grid, self.goal)
         self.c_ref = self.r
@@ -109,8 +111,10 @@ class NavigationFunction:
     def _search(self, x: float, y: float, grid: OccupancyGrid, half: int) -> None:
         g = self.grid
         jc, ic = g.cell(x, y)
-        j0, j1 = max(0, jc - half), min(g.ny, jc + half + 1)
-        i0, i1 = max(0, ic - half), min(g.nx, ic + half + 1)
+        # a window that would cross the world's edge is shifted inside it (one shape, one cached graph)
+        j0 = min(max(0, jc - half), max(0, g.ny - 2 * half - 1))
+        i0 = min(max(0, ic - half), max(0, g.nx - 2 * half - 1))
+        j1, i1 = min(g.ny, j0 + 2 * half + 1), min(g.nx, i0 + 2 * half + 1)
         ny, nx = j1 - j0, i1 - i0
         dist = clearance_map(grid.occ, grid.cell_m, g, j0, j1, i0, i1, grid.x0, grid.y0,
                              self.r + 0.5 * self.map_cell + self.c_ref)
