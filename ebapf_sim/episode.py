@@ -266,6 +266,11 @@ class Episode:
             sources_injected=int(c.get("sources_injected", 0)), wall_time_s=wall,
             trajectory=self._traj[: self.steps + 1].copy(), events=list(self.events), params=dict(self.params))
 
+    @property
+    def heading_rad(self) -> float:
+        """The sensor's heading (rad, world frame): fixed for a 360-degree sensor, else along the motion."""
+        return self._heading
+
     # -- the phases --------------------------------------------------------------------------------
     def _observe(self, pos: np.ndarray) -> None:
         """Check the end of the episode at ``pos``, then sense and map: the next observation."""

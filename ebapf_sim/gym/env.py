@@ -22,7 +22,6 @@ from ebapf_sim.controllers import ParamError
 from ebapf_sim.episode import Episode
 from ebapf_sim.gym.raster import Raster
 from ebapf_sim.params import SIM_KEYS
-from ebapf_sim.sensors import Scan, beam_angles
 from ebapf_sim.types import Command, Controller, ControlTrace, FieldImage, Observation, TaskInfo
 from ebapf_sim.validate import did_you_mean, require_nonnegative
 from ebapf_sim.world import WorldError, WorldSpec, open_world
@@ -151,7 +150,6 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "velocity": spaces.Box(-robot.max_speed_mps, robot.max_speed_mps, (2,), np.float32),
         })
         self.action_space = spaces.Box(-robot.max_force_n, robot.max_force_n, (2,), np.float32)
-        self._beam0 = float(beam_angles(sensor.rays, sensor.fov_deg)[0])
         self._raster: Raster | None = None
         self.resets = 0
         self.observation: Observation | None = None
@@ -236,11 +234,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     # -- helpers -----------------------------------------------------------------------------------
     def _enter(self, obs: Observation) -> None:
         self.observation = obs
-        self.heading_rad = self._heading_of(obs.scan)
-
-    def _heading_of(self, scan: Scan) -> float:
-        """The sensor heading: beam 0's world angle minus its angle relative to the heading."""
-        return float(scan.angles[0]) - self._beam0
+        self.heading_rad = self.episode.heading_rad
 
     def _goal_distance(self, position: np.ndarray) -> float:
         goal = self.world.goal.position
