@@ -410,19 +410,18 @@ def test_world_file_is_stored_and_reads_back_to_the_same_world(wall_gap, tmp_pat
 
 
 def test_controller_state_is_recorded(tmp_path, world_of):
-    """ebapf_plus's remembered minima appear under /controller/minima when the trap is met."""
+    """ebapf_plus's planned path (its ``Viz`` points) appears under /controller/path, from the robot on."""
     from ebapf_sim.episode import run_episode
     from ebapf_sim.recording import RerunRecorder, read_component
 
     path = tmp_path / "plus.rrd"
-    r = run_episode(world_of("u_trap"), "ebapf_plus", seed=0, recorder=RerunRecorder(path), compute_optimal=False)
-    remembered = [e for e in r.events if e.kind in ("minimum_remembered", "minimum_revisited")]
-    assert remembered
-    steps, _, rows = read_component(path, "/controller/minima", "Ellipses2D:centers")
-    assert len(steps) >= 1
-    assert steps[0] == remembered[0].step
+    world = world_of("u_trap")
+    r = run_episode(world, "ebapf_plus", seed=0, recorder=RerunRecorder(path), compute_optimal=False)
+    assert r.reached_goal
+    steps, _, rows = read_component(path, "/controller/path", "Points2D:positions")
+    assert steps[0] == 0 and len(steps) > 1  # logged at the first step, again when the plan changes
     first = np.asarray(rows[0]).reshape(-1, 2)
-    assert np.allclose(first[0], remembered[0].position, atol=1e-4)
+    assert first.shape[0] > 2 and np.linalg.norm(first[0] - np.array(world.robot.start)) < world.robot.radius_m
 
 
 def _drawing_controller(script):
