@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params
+from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params, param_names
 from ebapf_sim.validate import require_positive
 from ebapf_sim.world import WorldSpec
 
@@ -68,7 +68,7 @@ def auto_budget(world: WorldSpec, dt: float) -> int:
     return max(MIN_BUDGET_STEPS, steps)
 
 
-SIM_KEYS = tuple(f.name for f in dataclasses.fields(SimParams))
+SIM_KEYS = param_names(SimParams)
 
 
 def split_params(controller: str, overrides: Mapping[str, Any] | None,
@@ -111,10 +111,10 @@ def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
     A key some other registered controller has is skipped (a world may tune EB-APF and still be run
     with classical APF); a key no controller has is an error naming the world file.
     """
-    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)} | set(SIM_KEYS)
+    own = set(param_names(controller_class(controller).Params)) | set(SIM_KEYS)
     known = set(own)
     for name in controller_names():
-        known |= {f.name for f in dataclasses.fields(controller_class(name).Params)}
+        known |= set(param_names(controller_class(name).Params))
     table = {}
     for key, value in world.controller:
         if key not in known:
