@@ -30,6 +30,7 @@ import argparse
 import glob
 import json
 import math
+import re
 import statistics
 import sys
 import time
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         if not files:
             print(f"--maps: no file matches {args.maps!r}", file=sys.stderr)
             return 2
-        jobs += [(Path(f).stem.rsplit("_", 1)[0], f, s, c) for f in files for c in ctrls for s in range(args.seeds)]
+        jobs += [(re.split(r"[-_]", Path(f).stem)[0], f, s, c) for f in files for c in ctrls for s in range(args.seeds)]
     t0 = time.perf_counter()
     with get_context("fork").Pool(args.workers) as pool:
         rows = pool.map(_job, jobs, chunksize=1)

@@ -64,7 +64,10 @@ def main() -> None:
         own = [f for f in fields if f in base or f == "max_equilibria"]
         print(f"\n#### `{name}` ({cls.__doc__.strip().splitlines()[0]})\n")
         if name != "apf":
-            print("All of `apf`'s parameters, with these added or changed:\n")
+            apf = [f.name for f in dataclasses.fields(controller_class("apf").Params)]
+            missing = [f for f in apf if f not in fields]
+            but = f" except {', '.join(f'`{f}`' for f in missing)}" if missing else ""
+            print(f"All of `apf`'s parameters{but}, with these added or changed:\n")
         print(table(cls.Params, own))
         seen |= set(fields)
 
