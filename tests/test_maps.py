@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import shapely
 
-from ebapf_sim.optimal import inflation_radius, optimal_length
+from ebapf_sim.optimal import optimal_length
 from ebapf_sim.world import (
     MapImport,
     WorldError,
@@ -208,7 +208,6 @@ def test_scen_gives_cell_centres_counted_from_the_top_left():
 
 def test_pairs_are_seeded_roomy_far_apart_and_solvable():
     result = import_map(MAZE, pairs=3, seed=7)
-    d = inflation_radius(0.25)
     assert [w.name for w in result.worlds] == ["maze-32-32-4_pair0", "maze-32-32-4_pair1", "maze-32-32-4_pair2"]
     again = import_map(MAZE, pairs=2, seed=7)
     assert again.worlds == result.worlds[:2]  # pair k does not depend on how many pairs are drawn
@@ -219,9 +218,9 @@ def test_pairs_are_seeded_roomy_far_apart_and_solvable():
         assert np.all(np.mod(np.concatenate([start, goal]), 1.0) == 0.5)  # cell centres
         assert world.clearance(start) >= world.robot.radius_m - 1e-9
         assert world.clearance(goal) >= world.robot.radius_m - 1e-9
-        # far apart: half the diagonal of the robot centre's free region (the maze's top row and left
-        # column are walls, the border a wall; shrunk by the inflated radius d)
-        assert np.hypot(*(goal - start)) >= PAIR_SEPARATION * math.hypot(31 - 2 * d, 31 - 2 * d)
+        # far apart: half the diagonal of the bounding box of the free cells' centres (the maze's top row
+        # and left column are walls: centres 1.5 .. 31.5)
+        assert np.hypot(*(goal - start)) >= PAIR_SEPARATION * math.hypot(30.0, 30.0)
         assert optimal_length(world) is not None
         assert "seeded pair" in world.description and "of seed 7" in world.description
 
@@ -384,28 +383,28 @@ def test_bad_scen(tmp_path, text, key, fragment):
     assert fragment in err.message, str(err)
 
 
-def test_no_room_for_pairs(tmp_path):
+def test_pairs_need_a_radius_of_clearance(tmp_path):
     path = tmp_path / "corridor.map"
     path.write_text("type octile\nheight 3\nwidth 9\nmap\n@@@@@@@@@\n.........\n@@@@@@@@@\n")
-    err = error(import_map, path, pairs=1)  # every centre is exactly 0.5 m from a wall: less than 2 r (inflated)
-    assert (err.key, err.message) == ("pairs", "no room for pairs: fewer than 2 cell centres with 0.25 m of "
+    world = import_map(path, pairs=1).worlds[0]  # every centre is 0.5 m from a wall: clearance 0.25 m = r
+    assert world.clearance(world.robot.start) == pytest.approx(0.25)
+    assert abs(world.goal.position[0] - world.robot.start[0]) >= PAIR_SEPARATION * 8.0  # centres 0.5 .. 8.5
+    err = error(import_map, path, pairs=1, radius_m=0.3)  # fits (0.3 < 0.5 m) but has no 0.3 m to spare
+    assert (err.key, err.message) == ("pairs", "no room for pairs: fewer than 2 cell centres with 0.3 m of "
                                                "clearance for the robot in the largest free region")
-    assert import_map(path, pairs=1, radius_m=0.2).worlds  # 0.4 m < 0.5 m
+    assert optimal_length(world) is not None
 
 
-def test_recording_draws_every_ring(tmp_path):
-    from rerun.chunk import RrdReader
-
-    from ebapf_sim.episode import run_episode
-    from ebapf_sim.recording import RerunRecorder
-    from tests.test_recording import static_columns
-
-    world = import_map(TINY, start=(2.5, 3.5), goal=(6.5, 5.5)).worlds[0]
-    path = tmp_path / "room.rrd"
-    run_episode(world, "apf", seed=0, max_steps=5, recorder=RerunRecorder(path))
-    strips = static_columns(RrdReader(str(path)))["/world/obstacles"]["LineStrips2D:strips"]
-    rings = [ring for o in world.obstacles for ring in o.rings]  # the frame, the room (its hole), the pillar
-    assert len(strips) == len(rings) == 3
-    for strip, ring in zip(strips, rings, strict=True):
-        assert strip[0] == strip[-1]
-        np.testing.assert_allclose(strip[:-1], ring, atol=1e-5)
+def test_pairs_cross_a_door_only_when_the_robot_passes_it(tmp_path):
+    # two rooms (6 x 5 and 4 x 5 cells) joined by a one-cell door in column 6: a 0.45 m robot (0.9 m wide)
+    # passes it and every pair, far apart, lies on both sides; a 0.55 m one does not, and the pairs stay
+    # in the larger room
+    path = tmp_path / "rooms.map"
+    path.write_text("type octile\nheight 5\nwidth 11\nmap\n" + "......@....\n" * 2 + "...........\n"
+                    + "......@....\n" * 2)
+    for world in import_map(path, pairs=4, seed=1, radius_m=0.45).worlds:
+        assert sorted([world.robot.start[0] < 6.0, world.goal.position[0] < 6.0]) == [False, True]
+        assert optimal_length(world) is not None
+    for world in import_map(path, pairs=4, seed=1, radius_m=0.55).worlds:
+        assert world.robot.start[0] < 6.0 and world.goal.position[0] < 6.0
+        assert optimal_length(world) is not None

@@ -294,8 +294,9 @@ def _ring(value: object, key: str, bounds, *, ccw: bool) -> tuple[tuple[float, f
     for i, p in enumerate(points):
         if not in_bounds(bounds, p):
             raise _Invalid(key, f"vertex {i} {_fmt(p)} is outside the bounds {_fmt(bounds)}")
-    polygon = shapely.Polygon(points)
-    if shapely.MultiPoint(points).convex_hull.area <= _AREA_EPS or (polygon.is_valid and polygon.area <= _AREA_EPS):
+    coords = np.asarray(points, dtype=float)
+    polygon = shapely.Polygon(coords)
+    if shapely.multipoints(coords).convex_hull.area <= _AREA_EPS or (polygon.is_valid and polygon.area <= _AREA_EPS):
         raise _Invalid(key, "zero area (collinear vertices)")
     if not polygon.is_valid:
         raise _Invalid(key, f"self-intersecting ({explain_validity(polygon)})")

@@ -9,10 +9,13 @@ obstacles' area equals the blocked cells' area plus the filled cells' area (both
 
 Pocket filling. Free cells form regions of edge-adjacent cells (two cells touching at a corner
 meet at a point, which no disc passes). One region is kept: the one holding the start when a start
-is given (the goal must be in it), else the one holding the largest connected piece of the robot's
-configuration space (the free space shrunk by the robot's radius, where its centre can be). Every
+is given (the goal must be in it and reachable by the robot's disc), else the one holding the
+largest *piece*: the largest set of cell centres where the robot's disc fits, edge-adjacent ones
+joined (the robot's configuration space sampled at the cell centres; see :func:`import_map`). Every
 other region is unreachable from it and becomes obstacle. Parts of the kept region too narrow for
-the robot stay free (the sensor sees them as they are).
+the robot stay free (the sensor sees them as they are). A robot narrower than a cell passes every
+passage of a free region (each is at least a cell wide); a wider one is checked against the free
+space shrunk by its radius.
 
 Robot, sensor and placement. The robot's radius defaults to a quarter of a MovingAI cell (so a
 one-cell passage is twice its diameter) and to a TurtleBot3 Burger's 0.105 m on a ROS map; the
@@ -34,7 +37,7 @@ from shapely.geometry.polygon import orient
 
 from ebapf_sim.world.loader import load_world, world_from_dict
 from ebapf_sim.world.mapfiles import MAP_SUFFIXES, GridMap, read_grid_map, read_scen
-from ebapf_sim.world.spec import SensorSpec, WorldError, WorldSpec
+from ebapf_sim.world.spec import EPS_M, SensorSpec, WorldError, WorldSpec
 
 __all__ = ["MOVINGAI_RADIUS_CELLS", "PAIR_SEPARATION", "TURTLEBOT3_RADIUS_M", "MapImport", "import_map",
            "is_map_file", "open_world"]
@@ -113,12 +116,15 @@ def import_map(path: str | os.PathLike, *, start: tuple[float, float] | None = N
     (scenario ``index``, 0-based, of a MovingAI ``.scen`` file: its start and goal cell centres), or
     ``pairs``: that many seeded start/goal pairs. Pair ``k`` is drawn with
     ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(k,)))`` (so the first pairs do not depend
-    on how many are asked for) among the cell centres of the largest connected piece of the robot's
-    configuration space whose clearance (free distance around the disc, ``WorldSpec.clearance``) is at
-    least the robot's radius, i.e. one robot diameter from the centre to every wall; the goal is at least
-    :data:`PAIR_SEPARATION` of that piece's bounding-box diagonal from the start, so that the pair crosses
-    the map. Such a pair is always connected for the robot (the piece is computed with the optimal-path
-    reference's conservative inflation, ``optimal.inflation_radius``).
+    on how many are asked for) among the cell centres of the largest piece of the free space (the
+    largest 4-connected set of cell centres where the robot's disc, inflated as the optimal-path
+    reference inflates it, ``optimal.inflation_radius``, fits) whose clearance (free distance around
+    the disc, ``WorldSpec.clearance``) is at least the robot's radius, i.e. one robot diameter from the
+    centre to every wall; the goal is at least :data:`PAIR_SEPARATION` of the diagonal of the bounding
+    box of the piece's cell centres from the start, so that the pair crosses the map. The straight step
+    between edge-adjacent centres keeps the clearance of its ends, so every pair is connected for the
+    robot and for the optimal-path reference. Clearances at the centres are exact (a distance
+    transform on the half-cell lattice).
 
     Args:
         path: the map file.
@@ -149,17 +155,11 @@ def import_map(path: str | os.PathLike, *, start: tuple[float, float] | None = N
                         range_m=SensorSpec().range_m if range_m is None else _check_positive(source, "range_m",
                                                                                              range_m))
     labels, _ = ndimage.label(~grid.blocked)  # 4-connected free regions, 1..n (0: blocked)
-    free = _union(~grid.blocked)
-    cspace = _shrink(free, _inflated(radius) / s)
     stem = Path(source).stem
     if placement == "pairs":
-        if cspace.is_empty:
-            raise WorldError(source, "radius_m", f"the robot (radius {radius:g} m) fits nowhere in the free space")
-        piece = max(shapely.get_parts(cspace), key=lambda p: p.area)
-        kept = _label_at(grid, labels, _to_metres(grid, piece.representative_point().coords[0]))
-        keep = labels == kept
-        kept_free = free if keep.sum() == (~grid.blocked).sum() else _union(keep)
-        placements = _draw_pairs(source, grid, keep, kept_free, piece, radius, pairs, seed)
+        piece = _largest_piece(source, grid, radius)
+        kept = int(labels[piece][0])
+        placements = _draw_pairs(source, grid, piece, radius, pairs, seed)
         placements = [(a, b, f"{stem}_pair{k}", f"seeded pair {k} of seed {seed}")
                       for k, (a, b) in enumerate(placements)]
     else:
@@ -192,10 +192,9 @@ def import_map(path: str | os.PathLike, *, start: tuple[float, float] | None = N
                 "description": f"{grid.detail}{note}; {how}; robot radius {radius:g} m",
                 "robot": {"start": list(a), "radius": radius}, "goal": {"position": list(b)},
                 "sensor": {"rays": sensor.rays, "range": sensor.range_m}, "obstacles": obstacles}
-        world = world_from_dict(data, source=source)
-        if placement != "pairs":
+        worlds.append(world_from_dict(data, source=source))
+        if placement != "pairs" and radius >= 0.5 * s:
             _check_reachable(where, grid, keep, radius, a, b)
-        worlds.append(world)
     cell_area = s * s
     return MapImport(grid=grid, worlds=tuple(worlds), blocked_area_m2=float(grid.blocked.sum()) * cell_area,
                      filled_area_m2=float(filled.sum()) * cell_area, filled_regions=filled_regions,
@@ -330,12 +329,30 @@ def _to_metres_ring(grid: GridMap, ring: np.ndarray) -> list[list[float]]:
     return np.column_stack([grid.xs(ring[:, 0]), grid.ys(ring[:, 1])]).tolist()
 
 
-def _to_metres(grid: GridMap, point) -> tuple[float, float]:
-    return (grid.x(float(point[0])), grid.y(float(point[1])))
-
-
 def _to_lattice(grid: GridMap, point) -> tuple[float, float]:
     return ((point[0] - grid.origin[0]) / grid.cell_m, (point[1] - grid.origin[1]) / grid.cell_m)
+
+
+def _label_at(grid: GridMap, labels: np.ndarray, point) -> int:
+    column, row = grid.cell_of(point)
+    return int(labels[row, column])
+
+
+def _centre_clearance(grid: GridMap) -> np.ndarray:
+    """Exact distance (m) from every cell centre to the nearest blocked cell or the map's border.
+
+    The point of a closed cell (or of the border) nearest a cell centre has coordinates that are
+    multiples of half a cell, so one Euclidean distance transform over the half-cell lattice of points,
+    those on or in a blocked cell or on the border being the zeros, is exact at the centres.
+    """
+    rows, cols = grid.blocked.shape
+    wall = np.zeros((2 * rows + 1, 2 * cols + 1), dtype=bool)
+    for da in range(3):
+        for db in range(3):
+            wall[da:da + 2 * rows:2, db:db + 2 * cols:2] |= grid.blocked
+    wall[[0, -1], :] = True
+    wall[:, [0, -1]] = True
+    return ndimage.distance_transform_edt(~wall, sampling=0.5 * grid.cell_m)[1::2, 1::2]
 
 
 def _inflated(radius_m: float) -> float:
@@ -346,30 +363,27 @@ def _inflated(radius_m: float) -> float:
     return inflation_radius(radius_m)
 
 
-def _shrink(free: shapely.Geometry, shrink_cells: float) -> shapely.Geometry:
-    """Free space (lattice units; outside it, the map's border included, is wall) shrunk by ``shrink_cells``."""
-    from ebapf_sim.optimal import QUAD_SEGS
+def _largest_piece(source: str, grid: GridMap, radius: float) -> np.ndarray:
+    """Cells of the largest 4-connected set of cell centres where the robot's disc, inflated as the
+    optimal-path reference inflates it, fits: a piece of the robot's configuration space in which any
+    two centres are joined by axis-aligned steps that keep that clearance (the distance to a cell or
+    to the border is monotone along such a step), so the reference finds a path between them."""
+    fits = _centre_clearance(grid) > _inflated(radius) * (1.0 + 1e-9)
+    pieces, n = ndimage.label(fits)
+    if n == 0:
+        raise WorldError(source, "radius_m", f"the robot (radius {radius:g} m) fits nowhere in the free space")
+    sizes = np.bincount(pieces.ravel())[1:]
+    return pieces == 1 + int(np.argmax(sizes))
 
-    return free.buffer(-shrink_cells, quad_segs=QUAD_SEGS)
 
-
-def _label_at(grid: GridMap, labels: np.ndarray, point) -> int:
-    column, row = grid.cell_of(point)
-    return int(labels[row, column])
-
-
-def _draw_pairs(source: str, grid: GridMap, keep: np.ndarray, kept_free: shapely.Geometry, piece: shapely.Geometry,
-                radius: float, pairs: int, seed: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+def _draw_pairs(source: str, grid: GridMap, piece: np.ndarray, radius: float, pairs: int,
+                seed: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """Seeded start/goal cell centres in ``piece`` with clearance >= ``radius`` (see :func:`import_map`)."""
-    roomy = _shrink(kept_free, _inflated(2.0 * radius) / grid.cell_m)
-    rows, cols = np.nonzero(keep)
-    x, y = cols + 0.5, grid.rows - rows - 0.5  # lattice cell centres
-    shapely.prepare(piece)
-    shapely.prepare(roomy)
-    ok = shapely.contains_xy(piece, x, y) & shapely.contains_xy(roomy, x, y)
-    cand = np.column_stack([x[ok], y[ok]])
-    xmin, ymin, xmax, ymax = piece.bounds
-    separation = PAIR_SEPARATION * math.hypot(xmax - xmin, ymax - ymin)
+    rows, cols = np.nonzero(piece & (_centre_clearance(grid) >= 2.0 * radius - EPS_M))
+    cand = np.column_stack([grid.xs(cols + 0.5), grid.ys(grid.rows - rows - 0.5)])  # cell centres (m)
+    prow, pcol = np.nonzero(piece)
+    extent = math.hypot(float(np.ptp(pcol)), float(np.ptp(prow))) * grid.cell_m
+    separation = PAIR_SEPARATION * extent
     if len(cand) < 2:
         raise WorldError(source, "pairs", f"no room for pairs: fewer than 2 cell centres with {radius:g} m of "
                                           "clearance for the robot in the largest free region")
@@ -381,18 +395,21 @@ def _draw_pairs(source: str, grid: GridMap, keep: np.ndarray, kept_free: shapely
             far = np.flatnonzero(np.hypot(*(cand - a).T) >= separation)
             if far.size:
                 b = cand[far[rng.integers(far.size)]]
-                out.append((_to_metres(grid, a), _to_metres(grid, b)))
+                out.append(((float(a[0]), float(a[1])), (float(b[0]), float(b[1]))))
                 break
         else:
-            raise WorldError(source, "pairs", f"pair {k}: no two cell centres {separation * grid.cell_m:g} m apart "
-                                              "with clearance for the robot in the largest free region")
+            raise WorldError(source, "pairs", f"pair {k}: no two cell centres {separation:g} m apart with "
+                                              "clearance for the robot in the largest free region")
     return out
 
 
 def _check_reachable(source: str, grid: GridMap, keep: np.ndarray, radius: float, a, b) -> None:
-    """The goal must be in the start's connected piece of configuration space (the free space shrunk by
-    the radius; shapely's arcs make that piece a hair larger than the truth, never smaller)."""
-    cspace = _shrink(_union(keep), radius / grid.cell_m)
+    """The goal must be in the start's connected piece of configuration space: the free space shrunk by
+    the radius (shapely's arcs make that piece a hair larger than the truth, never smaller). Needed only
+    when the robot is at least a cell wide: a narrower one passes every passage of a free region."""
+    from ebapf_sim.optimal import QUAD_SEGS
+
+    cspace = _union(keep).buffer(-radius / grid.cell_m, quad_segs=QUAD_SEGS)
     pa, pb = shapely.points([_to_lattice(grid, a), _to_lattice(grid, b)])
     for piece in shapely.get_parts(cspace):
         if shapely.dwithin(piece, pa, 1e-9):
