@@ -1,16 +1,11 @@
-"""A navigation function on a partly known map: weighted geodesic distance to the goal, in a window.
+"""A navigation function on a partly known map: geodesic distance to the goal, in a window.
 
 Pure numpy/scipy. The robot's known obstacles live in its occupancy grid; everything else counts as
 free (the free-space assumption of D*-style planners). The navigation function ``D`` is the cost
 of the cheapest 8-connected path to the goal on a *planning grid* of square cells of side ``h``
-over the world bounds, where a cell's cost per metre comes from its clearance ``c`` (distance from
-its centre to the nearest known obstacle cell centre, minus the robot radius, minus half a map
-cell: the most by which a cell centre can misplace the wall it stands for):
-
-* ``c < 0``: the robot does not fit: :data:`BLOCKED_COST` (finite, so ``D`` stays defined and a
-  passage that the grid's quantisation closed can still be tried when there is no other way);
-* ``0 <= c < c_ref``: ``1 + w * (1 - c / c_ref) ** 2`` (paths keep away from walls and run down the
-  middle of passages narrower than ``2 (r + c_ref)``); ``c >= c_ref``: 1.
+over the world bounds, where a cell costs its length, or :data:`BLOCKED_COST` times it where the
+robot does not fit (finite, so ``D`` stays defined and a passage that the grid's quantisation closed
+can still be tried when there is no other way).
 
 ``D`` is computed only in a square window around the robot (its cost does not depend on the
 world's size): Dijkstra from the goal (if inside) and from every cell of the window's rim, each
@@ -89,16 +84,6 @@ class Heuristic:
         """Raise the stored values of a block of cells to ``d`` (LSS-LRTA*'s update)."""
         blk = self.learned[j0:j0 + d.shape[0], i0:i0 + d.shape[1]]
         np.maximum(blk, d.astype(np.float32), out=blk)
-
-
-def clearance_cost(clear: np.ndarray, c_ref: float, weight: float) -> np.ndarray:
-    """Cost per metre of cells with clearance ``clear`` (m), as in the module docstring."""
-    cost = np.ones_like(clear)
-    if weight > 0.0 and c_ref > 0.0:
-        near = clear < c_ref
-        cost[near] = 1.0 + weight * (1.0 - np.maximum(clear[near], 0.0) / c_ref) ** 2
-    cost[clear < 0.0] = BLOCKED_COST
-    return cost
 
 
 @lru_cache(maxsize=8)

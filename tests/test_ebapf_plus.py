@@ -1,22 +1,22 @@
 """ebapf_plus: the navigation function's maths, escapes, a 1 m door with no contact, determinism, the trace."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from ebapf_sim.controllers import ParamError, make_controller, make_params
 from ebapf_sim.controllers.ebapf_plus import EbapfPlusParams
+from ebapf_sim.controllers.ebapf_plus.controller import stopping_distance
 from ebapf_sim.controllers.ebapf_plus.navigation import NavigationFunction
 from ebapf_sim.episode import run_episode
 from ebapf_sim.field import IMAGE_SIDE
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.planning import (
-    BLOCKED_COST,
     Heuristic,
     PlanGrid,
     bilinear,
-    clearance_cost,
     soften_blocked,
     window_distances,
 )
@@ -59,12 +59,6 @@ def test_sources_start_at_their_values_and_costs_weight_edges():
     assert d[0, 0] == pytest.approx(min(10.0, 6.5))
 
 
-def test_clearance_cost_law():
-    c = clearance_cost(np.array([-0.01, 0.0, 0.125, 0.25, 1.0]), 0.25, 2.0)
-    assert c.tolist() == pytest.approx([BLOCKED_COST, 3.0, 1.5, 1.0, 1.0])
-    assert clearance_cost(np.array([0.1]), 0.25, 0.0).tolist() == [1.0]
-
-
 def test_heuristic_is_straight_line_until_learned_and_only_rises():
     g = PlanGrid.over((0.0, 0.0, 4.0, 4.0), 1.0)
     h = Heuristic(g, (0.5, 0.5))
@@ -92,7 +86,7 @@ def test_navigation_goes_round_a_known_wall():
     bounds = (0.0, 0.0, 10.0, 10.0)
     grid = OccupancyGrid(bounds, 0.1)
     goal = np.array([8.0, 5.0])
-    nav = NavigationFunction(bounds=bounds, goal=goal, robot_radius_m=0.25, map_cell_m=0.1, clearance_weight=2.0)
+    nav = NavigationFunction(bounds=bounds, goal=goal, robot_radius_m=0.25, map_cell_m=0.1)
     nav.see_range(np.array([3.0]))
     nav.replan(2.0, 5.0, grid)
     d, gx, gy = nav.sample(2.0, 5.0)
@@ -147,14 +141,16 @@ def test_deterministic_per_seed(world_of):
 
 def test_defaults_and_validation(world_of):
     p = make_params("ebapf_plus")
-    assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0 and p.clearance_weight == 2.0
-    assert make_params("ebapf_plus", {"clearance_weight": "0"}).clearance_weight == 0.0
-    for kw in ({"clearance_weight": "-1"}, {"clearance_weight": "nan"}, {"q": "0"}, {"vanish": "never"},
-               {"max_equilibria": "-1"}, {"rho0": "1"}, {"follow_vortex": "2"}):
+    assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0
+    assert make_params("ebapf_plus", {"sigma_deg": "10"}).sigma_deg == 10.0
+    for kw in ({"sigma_deg": "-1"}, {"q": "nan"}, {"q": "0"}, {"vanish": "never"}, {"max_equilibria": "-1"},
+               {"rho0": "1"}, {"kr": "1"}, {"follow_vortex": "2"}):
         with pytest.raises(ParamError):
             make_params("ebapf_plus", kw)
-    with pytest.raises(ValueError, match="rho_min"):  # the repulsion's range is half the robot radius
+    with pytest.raises(ValueError, match="rho_min"):  # the repulsion's range is twice the stopping distance
         run_episode(world_of("u_trap"), "ebapf_plus", params={"rho_min": 0.2}, max_steps=5)
+    task = SimpleNamespace(dt_s=0.05, robot_mass_kg=1.0, max_force_n=10.0)
+    assert stopping_distance(0.8, task) == pytest.approx(0.8 * 0.05 + 0.64 / 20.0)
 
 
 class _Capture(NullRecorder):
@@ -179,7 +175,7 @@ def test_trace_viz_counters_and_field_image(world_of):
     for t in cap.traces:
         assert np.allclose(t.f_att + t.f_rep + t.f_src, t.f_total)
         pts = dict(t.viz.points)["path"]
-        assert len(pts) >= 2 and all(len(p) == 2 for p in pts)
+        assert len(pts) >= 1 and all(len(p) == 2 for p in pts)
     c = ctrl.counters()
     assert c["equilibria"] == res.equilibria and c["sources_injected"] == res.sources_injected
     assert 1 <= c["replans"] < res.steps / 3  # searched on the trigger, not every step

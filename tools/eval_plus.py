@@ -11,8 +11,8 @@ Controllers (``--controllers``): registered names, plus the ablations of ``ebapf
 mechanism switched off, the rest unchanged): ``plus-no-nav`` (straight-line attraction instead of
 the navigation function: the paper's field with the short repulsion), ``plus-no-learn`` (the
 window's rim starts at straight-line distances), ``plus-no-sources`` (no paper source at an
-equilibrium), ``plus-no-repulsion`` (no obstacle repulsion), ``plus-no-clearance``
-(``clearance_weight = 0``). ``--ablation`` is short for ``ebapf_plus`` and all five.
+equilibrium), ``plus-no-repulsion`` (no obstacle repulsion). ``--ablation`` is short for ``ebapf_plus`` and
+all four.
 
 Rows: success with its Wilson 95 % interval, contacts (sum, and episodes with any), median path
 ratio over the successes (path / optimal), median steps, the mean wall time of a step (µs: whole
@@ -39,7 +39,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ABLATIONS = ("plus-no-nav", "plus-no-learn", "plus-no-sources", "plus-no-repulsion", "plus-no-clearance")
+ABLATIONS = ("plus-no-nav", "plus-no-learn", "plus-no-sources", "plus-no-repulsion")
 
 
 def make(name: str):
@@ -49,10 +49,6 @@ def make(name: str):
 
     if name not in ABLATIONS:
         return make_controller(name)
-    if name == "plus-no-clearance":
-        ctrl = make_controller("ebapf_plus", {"clearance_weight": 0.0})
-        ctrl.name = name
-        return ctrl
     flag = {"plus-no-nav": "NAVIGATION", "plus-no-learn": "LEARN", "plus-no-sources": "SOURCES",
             "plus-no-repulsion": "REPULSION"}[name]
     cls = type("Ablated", (EbapfPlusController,), {flag: False, "name": name})

@@ -11,13 +11,14 @@ The field (``r`` the robot radius, ``D`` the navigation function of
   counted free), which has no local minimum on what is known. Capping it at ``q`` is what lets the
   repulsion below hold the robot off a wall that the plan leads into (a gap narrower than the
   robot, tried because there is no other known way);
-* repulsion: Khatib's law with a range of ``r / 2`` and the gain at which, at half that range, it
-  equals the largest push the other terms can give, the full pull plus a capped source
-  (``kr = (q + source_fmax) (r/2)^3 / 4``), the clearance measured as if the robot were
-  half a map cell larger (a known cell's centre may lie that far behind the wall's surface): a
-  safety layer within a few centimetres of the walls, which leaves the middle of a passage the
-  robot fits in (a 1 m door for a 0.5 m robot: 0.25 m on each side) free of repulsion, so the
-  passage is not a ridge of the potential;
+* repulsion: Khatib's law with a range of twice the stopping distance ``d_stop = v dt + v^2 m /
+  (2 F_max)`` (one control period at cruise speed, then full braking: 0.072 m for the default
+  robot) and the gain at which, at ``d_stop``, it equals the largest push the other terms can give,
+  the full pull plus a capped source (``kr = (q + source_fmax) (2 d_stop)^3 / 4``), the clearance
+  measured as if the robot were half a map cell larger (a known cell's centre may lie that far
+  behind the wall's surface): a safety layer that turns the robot round before it touches, and
+  leaves the middle of a passage the robot fits in (a 1 m door for a 0.5 m robot: 0.25 m on each
+  side) free of repulsion, so the passage is not a ridge of the potential;
 * the paper's proximal source at every equilibrium that is still detected (with a fresh search
   of the navigation function there), exactly as :class:`~ebapf_sim.controllers.ebapf.EbapfController`.
 
@@ -48,6 +49,11 @@ from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, Viz
 
 
+def stopping_distance(v: float, task: TaskInfo) -> float:
+    """How far the robot runs at cruise speed ``v`` before it can stop: one control period, then full braking."""
+    return v * task.dt_s + v * v * task.robot_mass_kg / (2.0 * task.max_force_n)
+
+
 class EbapfPlusController(EbapfController):
     """EB-APF on a navigation function: attraction along the cheapest known way, short repulsion, paper sources."""
 
@@ -75,12 +81,12 @@ class EbapfPlusController(EbapfController):
                 "replans": self.nav.replans if self.nav is not None else 0}
 
     def _make_field(self, task: TaskInfo, map_cell_m: float = 0.0) -> PotentialField:
-        """The repulsion (and sources): range ``r / 2``, clearance measured from a disc of radius
-        ``r + s / 2`` (a known cell's centre may lie half a map cell ``s`` behind the wall it stands for)."""
+        """The repulsion (and sources): range twice the stopping distance, clearance measured from a disc
+        of radius ``r + s / 2`` (a known cell's centre may lie half a map cell ``s`` behind its wall)."""
         p = self.params
-        rho0 = 0.5 * task.robot_radius_m
+        rho0 = 2.0 * stopping_distance(p.v, task)
         if p.rho_min >= rho0:
-            raise ValueError(f"rho_min: must be < half the robot radius = {rho0:g} m (the repulsion's range)")
+            raise ValueError(f"rho_min: must be < twice the stopping distance = {rho0:g} m (the repulsion's range)")
         kr = (p.q + p.source_fmax) * rho0 ** 3 / 4.0  # equals the largest virtual push at rho0 / 2
         fp = FieldParams(ka=p.ka, q=p.q, d_max=p.d_max, kr=kr, rho0=rho0, rho_min=p.rho_min)
         return PotentialField(fp, robot_radius_m=task.robot_radius_m + 0.5 * map_cell_m, source_fmax=p.source_fmax)
@@ -94,8 +100,7 @@ class EbapfPlusController(EbapfController):
             t = self.task
             self.field = self._make_field(t, obs.grid.cell_m)
             self.nav = NavigationFunction(bounds=t.bounds, goal=t.goal, robot_radius_m=t.robot_radius_m,
-                                          map_cell_m=obs.grid.cell_m, clearance_weight=self.params.clearance_weight,
-                                          learn=self.LEARN)
+                                          map_cell_m=obs.grid.cell_m, learn=self.LEARN)
         self.nav.see_range(obs.scan.ranges)
         x, y = float(obs.position[0]), float(obs.position[1])
         if self._replan_now or self.nav.stale(x, y, obs.grid, obs.new_cells):

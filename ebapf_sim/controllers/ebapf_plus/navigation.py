@@ -6,8 +6,15 @@ Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor rang
   ``delta - s`` for the robot's centre on the known map, which holds a cell centre once
   ``delta >= h + s`` (a 1 m door for a 0.5 m robot: ``delta = 0.5 m >= 0.35 m``); half that cell
   plans the same paths on the test worlds at four times the cost of a search;
-* clearance reference ``c_ref = r``: a cell at least one robot radius clear of every known
-  obstacle costs nothing extra;
+* a cell costs its length, or :data:`~ebapf_sim.planning.BLOCKED_COST` times it where the robot
+  does not fit (its centre nearer than ``r + s/2`` to a known cell's centre); a cost that grows as
+  the clearance falls (paths down the middle of passages) was measured and dropped: no episode
+  more reached, none fewer contacts, paths 2-3 % longer;
+* a search that raises the robot's own cost-to-go by more than :data:`DEPRESSION` window
+  half-sides found its rim inside a depression of the heuristic (a dead end larger than the
+  window) and is redone in a window twice as large, up to the whole world: the values it learns
+  keep later windows out of the dead end instead of scrubbing it window by window (LRTA*'s
+  weakness);
 * window half-side ``2 L``: the plan is recentred when the robot is half a window side from its
   centre, and from anywhere in that central zone the sensor sees at most ``L`` farther, so
   everything the robot can see before the next recentre lies inside the window.
@@ -15,10 +22,9 @@ Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor rang
 Replanning (D*-style trigger): the window is searched again only when there is no plan, when the
 robot leaves the central zone, when it is more than two planning cells from the planned path (where
 two ways cost nearly the same, the descent of ``D`` may take the other one, whose cells the next
-test does not watch), when newly seen obstacle cells come within ``r + s/2 + c_ref + h``
-of a cell of the planned path than that cell's nearest known obstacle (only those change the cost
-of a path cell, by more than half a planning cell of clearance; nothing else can make the cheapest
-path dearer, since known obstacles only add cost), or when asked (at an equilibrium).
+test does not watch), when a newly seen obstacle cell blocks a cell of the planned path (comes
+within ``r + s/2`` of its centre: nothing else can make the cheapest path dearer, since known
+obstacles only add cost), or when asked (at an equilibrium).
 """
 
 from __future__ import annotations
@@ -33,7 +39,6 @@ from ebapf_sim.planning import (
     Heuristic,
     PlanGrid,
     bilinear,
-    clearance_cost,
     clearance_map,
     soften_blocked,
     window_distances,
@@ -41,20 +46,19 @@ from ebapf_sim.planning import (
 
 WINDOW_RANGES = 2.0  # window half-side in sensor ranges (see the module docstring)
 PLAN_CELL_RADII = 1.0  # planning cell in robot radii (see the module docstring)
+DEPRESSION = 0.25  # a search that raises the robot's cost-to-go by this many window half-sides is redone larger
 
 
 class NavigationFunction:
-    """The weighted geodesic distance ``D`` to the goal on the known map, in a window around the robot."""
+    """The geodesic distance ``D`` to the goal on the known map, in a window around the robot."""
 
     def __init__(self, *, bounds: tuple[float, float, float, float], goal: np.ndarray, robot_radius_m: float,
-                 map_cell_m: float, clearance_weight: float, learn: bool = True):
+                 map_cell_m: float, learn: bool = True):
         self.r = float(robot_radius_m)
         self.map_cell = float(map_cell_m)
         self.grid = PlanGrid.over(bounds, max(PLAN_CELL_RADII * self.r, self.map_cell))
         self.goal = (float(goal[0]), float(goal[1]))
         self.heuristic = Heuristic(self.grid, self.goal)
-        self.c_ref = self.r
-        self.weight = float(clearance_weight)
         self.learn = learn
         self.range_m = 0.0
         self.half = 0  # window half-side in planning cells
@@ -102,7 +106,7 @@ class NavigationFunction:
             self._search(x, y, grid, half)
             d_here = float(self.D[jc - self.window[0], ic - self.window[2]])
             whole = self.window == (0, g.ny, 0, g.nx)
-            if not self.learn or whole or d_here - before <= half * g.h:
+            if not self.learn or whole or d_here - before <= DEPRESSION * half * g.h:
                 break
             half *= 2
         self.half = base
@@ -116,10 +120,9 @@ class NavigationFunction:
         i0 = min(max(0, ic - half), max(0, g.nx - 2 * half - 1))
         j1, i1 = min(g.ny, j0 + 2 * half + 1), min(g.nx, i0 + 2 * half + 1)
         ny, nx = j1 - j0, i1 - i0
-        dist = clearance_map(grid.occ, grid.cell_m, g, j0, j1, i0, i1, grid.x0, grid.y0,
-                             self.r + 0.5 * self.map_cell + self.c_ref)
-        clear = dist - self.r - 0.5 * self.map_cell
-        cost = clearance_cost(clear, self.c_ref, self.weight)
+        reach = self.r + 0.5 * self.map_cell
+        dist = clearance_map(grid.occ, grid.cell_m, g, j0, j1, i0, i1, grid.x0, grid.y0, reach + g.h)
+        cost = np.where(dist < reach, BLOCKED_COST, 1.0)
         # sources: the window's rim (where it is not the world's edge) at the heuristic's values
         rim = np.zeros((ny, nx), dtype=bool)
         if j0 > 0:
@@ -153,14 +156,13 @@ class NavigationFunction:
         D, path = window_distances(cost, g.h, src, vals, start)
         if self.learn:
             self.heuristic.learn(j0, i0, D)
-        self.D = soften_blocked(D, cost >= BLOCKED_COST, g.h * (1.0 + self.weight))
+        self.D = soften_blocked(D, cost >= BLOCKED_COST, 2.0 * g.h)
         self.window = (j0, j1, i0, i1)
         self.centre = (jc, ic)
         pj, pi = np.divmod(path, nx)
         self.path = np.column_stack([g.x0 + (pi + i0 + 0.5) * g.h, g.y0 + (pj + j0 + 0.5) * g.h])
-        # a new obstacle cell changes the cost of a path cell only if it is nearer than the cell's nearest
-        # known obstacle and within the reach of the clearance cost (half a planning cell of slack)
-        reach = np.minimum(dist[pj, pi], self.r + 0.5 * self.map_cell + self.c_ref) - 0.5 * g.h
+        # a new obstacle cell changes the cost of a path cell only if it blocks it (comes within r + s/2)
+        reach = np.full(pj.shape[0], reach)
         self._path_reach = (self.path, reach)
 
     # -- reading it ----------------------------------------------------------------------------

@@ -10,11 +10,11 @@ from ebapf_sim.validate import require_nonnegative, require_positive
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EbapfPlusParams:
-    """EB-APF on a navigation function: the paper's attraction law, sources and tracking; no obstacle range.
+    """EB-APF on a navigation function: the paper's attraction law, sources and tracking, nothing of its own.
 
-    The obstacle repulsion's range and gain are not parameters: they follow from the robot (see
-    :mod:`ebapf_sim.controllers.ebapf_plus.controller`), and so do the planning cell, the window
-    and the clearance reference (see :mod:`ebapf_sim.controllers.ebapf_plus.navigation`).
+    The obstacle repulsion's range and gain are not parameters: they follow from the robot and the
+    other terms (see :mod:`ebapf_sim.controllers.ebapf_plus.controller`), and so do the planning
+    cell and the window (see :mod:`ebapf_sim.controllers.ebapf_plus.navigation`).
 
     Attributes:
         ka: attractive gain (N/m): the pull is ``ka * D`` within ``d_max`` of the goal, ``D`` the
@@ -22,9 +22,6 @@ class EbapfPlusParams:
         q: cap on the attractive force beyond ``d_max`` (N).
         d_max: navigation distance to the goal beyond which the pull is ``q`` (m).
         rho_min: clearance below which the obstacle repulsion continues linearly (m).
-        clearance_weight: extra cost per metre of a path cell with no clearance, falling
-            quadratically to 0 at one robot radius of clearance; 0 plans shortest paths that graze
-            the known walls.
         v: cruise speed the robot tracks along ``-grad U`` (m/s).
         f_sat: field magnitude at which the tracked speed reaches ``v`` (N).
         kv: velocity-tracking gain (1/s): force = mass * kv * (v_desired - v).
@@ -44,7 +41,6 @@ class EbapfPlusParams:
     q: float = 2.0
     d_max: float = 2.0
     rho_min: float = 0.02
-    clearance_weight: float = 2.0
     v: float = 0.8
     f_sat: float = 1.0
     kv: float = 8.0
@@ -61,7 +57,7 @@ class EbapfPlusParams:
     def __post_init__(self) -> None:
         require_positive(self, ("ka", "q", "d_max", "rho_min", "v", "f_sat", "kv", "eq_window_s", "eq_progress_m",
                                 "R", "source_kr", "source_rho0", "source_fmax"))
-        require_nonnegative(self, ("clearance_weight", "sigma_deg"))
+        require_nonnegative(self, ("sigma_deg",))
         if isinstance(self.max_equilibria, bool) or not isinstance(self.max_equilibria, int) \
                 or self.max_equilibria < 0:
             raise ValueError(f"max_equilibria: must be an integer >= 0 (got {self.max_equilibria!r})")
