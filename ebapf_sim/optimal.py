@@ -277,19 +277,20 @@ class _TangentIndex:
         span = 2 * diag + 2 * half_strip + 1.0  # bins far apart in key space: no range spills over
         keys = bins * span + diag + rel[:, 1] * np.cos(theta) - rel[:, 0] * np.sin(theta)
         order = np.argsort(keys, kind="stable")
-        self.members = node[order]
-        self.lo = np.searchsorted(keys[order], keys - half_strip, side="left").tolist()
-        self.hi = np.searchsorted(keys[order], keys + half_strip, side="right").tolist()
-        self.reg = np.concatenate([[0], np.cumsum(counts)]).tolist()  # node a's registrations: reg[a]:reg[a+1]
+        self.sorted_keys, self.members = keys[order], node[order]
+        self.keys, self.half_strip = keys, half_strip  # by node: a's registrations are reg[a]:reg[a+1]
+        self.reg = np.concatenate([[0], np.cumsum(counts)]).tolist()
 
     def partners(self, a: int, open_: np.ndarray) -> np.ndarray:
         """Open nodes ``b != a`` (ascending) that pass the tangency rule with ``a``."""
         if self.is_wild[a]:
             idx = np.flatnonzero(open_)
         else:
-            r0, r1 = self.reg[a], self.reg[a + 1]
+            own = self.keys[self.reg[a]:self.reg[a + 1]]  # a's key in each of its bins: the strips' centres
+            lo = np.searchsorted(self.sorted_keys, own - self.half_strip, side="left").tolist()
+            hi = np.searchsorted(self.sorted_keys, own + self.half_strip, side="right").tolist()
             near = self.tree.query_ball_point(self.graph.attrs[a, :2], self.near_m)
-            idx = np.concatenate([*(self.members[i:j] for i, j in zip(self.lo[r0:r1], self.hi[r0:r1], strict=True)),
+            idx = np.concatenate([*(self.members[i:j] for i, j in zip(lo, hi, strict=True)),
                                   np.asarray(near, dtype=np.int64), self.wild])
             idx = idx[open_[idx]]
         idx = np.sort(idx[self.graph.joined(a, idx) & (idx != a)])
