@@ -26,7 +26,8 @@ candidates instead of every node), drops the segments a raster of the obstacles 
 (:class:`_BlockedRaster`), and queues the rest unchecked; the exact ``dwithin`` test runs when a
 queued edge is popped, so only for edges that could still be on a shortest path. The result is the
 shortest path of the whole graph (the tests build that graph, ``O(V^2)`` pairs, for reference).
-Figures: ``tools/bench_optimal.py``.
+Cost: a few milliseconds on the shipped worlds, seconds on a 256 m city map (70,000 nodes), where
+trying every pair took 1-2 minutes (``tools/bench_optimal.py``).
 
 Accuracy: every edge is truly collision-free, and the graph contains the exact visibility graph of
 the approximate (polygonal) free space, so the returned length ``L`` satisfies ``L* <= L <= L*_d``,
@@ -68,7 +69,7 @@ _TANGENT_TOL = 1e-9  # tangency products may be this much (times the squared nod
 _BINS = 256  # line-direction bins of the tangent index over [0, pi)
 _SLACK_RAD = 0.01  # each node's interval of tangent directions is widened by this much on both sides
 _RASTER_CELLS_MAX = 1 << 22  # beyond this many cells there is no raster (the exact test alone decides)
-_RASTER_SAMPLES = 16  # raster samples per queued segment
+_RASTER_SAMPLES = 16  # raster samples along each tangent partner's segment
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -326,14 +327,22 @@ class _BlockedRaster:
 
 
 def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster) -> OptimalPath:
-    """A* from node 0 to node 1; an edge is tested when it is popped (lazy), never when queued."""
+    """A* from node 0 to node 1; an edge is tested when it is popped (lazy), never when queued.
+
+    An expansion's queued edges wait as one batch sorted by ``f = g + heuristic``; the heap holds
+    each batch's next edge only, so edges longer than the optimum allows are never pushed.
+    """
     nodes = graph.nodes
     to_goal = np.hypot(nodes[:, 0] - nodes[1, 0], nodes[:, 1] - nodes[1, 1])
     open_ = np.ones(len(nodes), dtype=bool)
     parent = np.full(len(nodes), -1, dtype=np.int64)
-    heap: list[tuple[float, float, int, int]] = [(float(to_goal[0]), 0.0, 0, -1)]
+    batches: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (f, g, node) of each expansion's edges
+    heap = [(float(to_goal[0]), 0.0, 0, -1, -1, 0)]  # f, g, node, from, batch, position in the batch
     while heap:
-        _, g, v, p = heapq.heappop(heap)
+        _, g, v, p, b, k = heapq.heappop(heap)
+        if b >= 0 and k + 1 < len(batches[b][2]):  # the batch's next edge takes this one's place
+            fs, gs, ws = batches[b]
+            heapq.heappush(heap, (fs.item(k + 1), gs.item(k + 1), ws.item(k + 1), p, b, k + 1))
         if not open_[v] or (p >= 0 and not graph.visible(min(p, v), max(p, v))):
             continue
         open_[v] = False
@@ -342,9 +351,13 @@ def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster) -> Optim
             return _result(g, nodes[_trace(parent)])
         nb = index.partners(v, open_)
         nb = nb[~raster.blocked(nodes[v], nodes[nb])]
+        if not len(nb):
+            continue
         cost = g + np.maximum(np.hypot(*(nodes[nb] - nodes[v]).T), 1e-12)
-        for f, c, w in zip((cost + to_goal[nb]).tolist(), cost.tolist(), nb.tolist(), strict=True):
-            heapq.heappush(heap, (f, c, w, v))
+        f = cost + to_goal[nb]
+        order = np.argsort(f, kind="stable")
+        batches.append((f[order], cost[order], nb[order]))
+        heapq.heappush(heap, (f.item(order[0]), cost.item(order[0]), nb.item(order[0]), v, len(batches) - 1, 0))
     return _result(None, np.empty((0, 2)))
 
 
