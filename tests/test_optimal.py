@@ -138,6 +138,7 @@ def test_endpoint_closer_than_the_inflation_is_still_reachable():
     assert path.length_m is not None
     assert path.length_m > 19.0 - start[0]
     assert path_clearance(world, path.waypoints) >= R - 1e-9
+    assert path.length_m == pytest.approx(dense(world), abs=1e-9)  # the loose start joins every corner
 
 
 def test_memo_returns_the_same_object():
@@ -169,6 +170,7 @@ def dense(world, quad_segs=QUAD_SEGS):
                                world.robot.radius_m, world.bounds, quad_segs)
 
 
+@pytest.mark.slow
 def test_fifty_obstacles_match_the_whole_graph():
     world = fifty_obstacle_world()
     path = optimal_path(world)
