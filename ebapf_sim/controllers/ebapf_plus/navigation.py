@@ -12,7 +12,7 @@ Derived sizes (``r`` the robot radius, ``s`` the map cell, ``L`` the sensor rang
   more reached, none fewer contacts, paths 2-3 % longer;
 * a search that raises the robot's own cost-to-go by more than :data:`DEPRESSION` window
   half-sides found its rim inside a depression of the heuristic (a dead end larger than the
-  window) and is redone in a window twice as large, up to the whole world: the values it learns
+  window) and is redone in a window twice as large, up to :data:`MAX_GROWTH` times: the values it learns
   keep later windows out of the dead end instead of scrubbing it window by window (LRTA*'s
   weakness);
 * window half-side ``2 L``: the plan is recentred when the robot is half a window side from its
@@ -47,6 +47,7 @@ from ebapf_sim.planning import (
 WINDOW_RANGES = 2.0  # window half-side in sensor ranges (see the module docstring)
 PLAN_CELL_RADII = 1.0  # planning cell in robot radii (see the module docstring)
 DEPRESSION = 0.25  # a search that raises the robot's cost-to-go by this many window half-sides is redone larger
+MAX_GROWTH = 8  # ... up to this many times the window's half-side (a search of at most 64 times its cells)
 
 
 class NavigationFunction:
@@ -94,9 +95,9 @@ class NavigationFunction:
 
     # -- the search ----------------------------------------------------------------------------
     def replan(self, x: float, y: float, grid: OccupancyGrid) -> None:
-        """Search the window around ``(x, y)``; a search that raises the robot's own cost-to-go by more than the
-        window's half-side (the rim sits in a depression of the heuristic: a dead end larger than the window)
-        is repeated in a window twice as large, up to the whole world."""
+        """Search the window around ``(x, y)``; a search that raises the robot's own cost-to-go by more than
+        ``DEPRESSION`` window half-sides (its rim sits in a depression of the heuristic: a dead end larger
+        than the window) is repeated in a window twice as large, up to ``MAX_GROWTH`` times the first."""
         g = self.grid
         base = max(2, math.ceil(WINDOW_RANGES * max(self.range_m, 2.0 * self.r) / g.h))
         jc, ic = g.cell(x, y)
@@ -106,7 +107,7 @@ class NavigationFunction:
             self._search(x, y, grid, half)
             d_here = float(self.D[jc - self.window[0], ic - self.window[2]])
             whole = self.window == (0, g.ny, 0, g.nx)
-            if not self.learn or whole or d_here - before <= DEPRESSION * half * g.h:
+            if not self.learn or whole or half >= MAX_GROWTH * base or d_here - before <= DEPRESSION * half * g.h:
                 break
             half *= 2
         self.half = base
