@@ -68,6 +68,7 @@ _TOL_M = 1e-9  # an edge may come this much closer than the robot radius to an o
 _TANGENT_TOL = 1e-9  # tangency products may be this much (times the squared node extent) below zero
 _BINS = 256  # line-direction bins of the tangent index over [0, pi)
 _SLACK_RAD = 0.01  # each node's interval of tangent directions is widened by this much on both sides
+_INDEX_MIN_NODES = 1024  # in smaller graphs every node is tried (as fast as the index there)
 _RASTER_CELLS_MAX = 1 << 22  # beyond this many cells there is no raster (the exact test alone decides)
 _RASTER_SAMPLES = 16  # raster samples along each tangent partner's segment
 
@@ -185,7 +186,7 @@ class _Graph:
     def visible(self, i: np.ndarray | int, j: np.ndarray | int) -> np.ndarray:
         """Exact edge test: the segments from node ``i`` to node ``j > i`` keep ``clear_m`` from the
         obstacles (one orientation per pair, whichever search asks)."""
-        segments = shapely.linestrings(self.attrs[np.stack([i, j], axis=-1), :2])
+        segments = shapely.linestrings(self.attrs[np.array([i, j]).T, :2])
         return ~shapely.dwithin(self.obstacles, segments, self.clear_m)
 
 
@@ -250,7 +251,7 @@ class _TangentIndex:
     bin its widened interval meets, keyed by its offset across the bin's direction: a partner at
     line direction ``phi`` is registered in ``phi``'s bin as ``a`` is, within ``diagonal * sin(bin / 2)``
     of ``a``'s offset there. Start, goal and corners with degenerate or wide intervals (``wild``) are
-    candidates of every query and query every node.
+    candidates of every query and query every node; in a small graph every node is wild.
     """
 
     def __init__(self, graph: _Graph, u: np.ndarray, v: np.ndarray) -> None:
@@ -260,7 +261,7 @@ class _TangentIndex:
         centre = np.arctan2(bis[:, 1], bis[:, 0]) % math.pi
         half = 0.5 * np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), -(u * v).sum(axis=1))
         degenerate = (np.hypot(*u.T) == 0) | (np.hypot(*v.T) == 0) | (np.hypot(*bis.T) < 1e-9)
-        self.is_wild = degenerate | (half + _SLACK_RAD >= math.pi / 4)
+        self.is_wild = degenerate | (half + _SLACK_RAD >= math.pi / 4) | (len(nodes) <= _INDEX_MIN_NODES)
         self.wild = np.flatnonzero(self.is_wild)
         self.tree = cKDTree(nodes)
         self.near_m = math.sqrt(-graph.tol) / math.sin(_SLACK_RAD) * (1 + 1e-9) + 1e-12
