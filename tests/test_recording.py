@@ -156,7 +156,7 @@ def test_events_and_properties_are_recorded(wall_gap):
 
 
 def test_field_image_cells_land_at_their_world_coordinates(wall_gap):
-    _, _, path, rec = wall_gap
+    world, _, path, rec = wall_gap
     reader = RrdReader(str(path))
     static = static_columns(reader)["/field/potential"]
     [[tx, ty, _]] = static["Transform3D:translation"]
@@ -170,7 +170,11 @@ def test_field_image_cells_land_at_their_world_coordinates(wall_gap):
     h, w = f.u.shape
     assert (fmt["height"], fmt["width"]) == (h, w)
     img = np.asarray(buffers[-1], np.uint8).reshape(h, w)
-    expected = np.rint(np.clip(f.u, 0, 30.0) * (255 / 30.0)).astype(np.uint8)
+    u_max = read_recording(path).properties["field"]["u_max_j"]
+    f0, (x, y) = rec.fields[0], world.robot.start  # the colour range tops 1.1 x the start's potential
+    assert u_max == pytest.approx(1.1 * f0.u[int((y - f0.y0) / f0.cell_m), int((x - f0.x0) / f0.cell_m)])
+    assert 25.0 < u_max < 40.0  # the paper worlds' scale
+    expected = np.rint(np.clip(f.u, 0, u_max) * (255 / u_max)).astype(np.uint8)
     np.testing.assert_array_equal(img, expected)
     # pixel (row iy, col ix) spans [tx + ix*sx, tx + (ix+1)*sx] x [ty + iy*sy, ...]: its centre is the cell's
     for iy, ix in [(0, 0), (h - 1, w - 1), (37, 151), (h // 2, 3)]:
@@ -178,16 +182,15 @@ def test_field_image_cells_land_at_their_world_coordinates(wall_gap):
         assert ty + (iy + 0.5) * sy == pytest.approx(f.y0 + (iy + 0.5) * f.cell_m)
 
 
-def test_occupancy_is_throttled_and_ends_with_the_final_grid(wall_gap):
+def test_occupancy_rows_add_up_to_the_known_map(wall_gap):
+    """Each row holds the cells that became known at its step; all of them together are the final map."""
     _, result, path, rec = wall_gap
     reader = RrdReader(str(path))
-    steps, _, buffers = read_component(reader, "/map/occupancy", "SegmentationImage:buffer")
-    assert steps[0] == 0 and steps[-1] == result.steps - 1
-    gaps = np.diff(steps[:-1])
-    field_steps = set(rec.fields)
-    assert all(gap >= 20 or int(s) in field_steps for gap, s in zip(gaps, steps[1:-1], strict=True))
-    final = np.asarray(buffers[-1], np.uint8).reshape(rec.grid.occ.shape)
-    np.testing.assert_array_equal(final.astype(bool), rec.grid.occ)
+    steps, _, rows = read_component(reader, "/map/occupancy", "Points2D:positions")
+    assert steps[0] == 0 and list(steps) == sorted(set(steps.tolist())) and steps[-1] <= result.steps
+    cells = np.concatenate([np.asarray(r, float).reshape(-1, 2) for r in rows])
+    np.testing.assert_allclose(cells, rec.grid.occupied_centers, atol=1e-5)  # float32 in the file
+    assert all(len(r) > 0 for r in rows)
 
 
 def test_sources_appear_on_injection_and_are_cleared_when_they_vanish(wall_gap):

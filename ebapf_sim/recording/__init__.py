@@ -37,11 +37,14 @@ path                            content                                         
 ``/metrics/speed``              Scalars (m/s)                                          every step
 ``/metrics/force``              Scalars, |-grad U| at the robot (N)                    every step
 ``/metrics/clearance``          Scalars, true clearance to the nearest wall (m)        every step
-``/map/occupancy``              SegmentationImage, 1 = known occupied cell (red),      on change [1]
-                                0 = free or unknown (transparent)
+``/map/occupancy``              Points2D, the centres of the occupied cells that       when cells
+                                became known at this step (red; the blueprint shows    are added
+                                the whole history up to the cursor: the known map)
 ``/field/potential``            DepthImage of the total potential U, quantised to u8:  on change [1]
                                 pixel value v means U = v * u_max / 255 (J); fixed
-                                colour range [0, u_max] (viridis), clipped above
+                                colour range [0, u_max] (viridis), clipped above;
+                                ``u_max`` is the recording property ``field.u_max_j``
+                                (``run.u_max`` is 0 unless it was given)
 ``/field/gradient``             Arrows2D of -grad U on a sub-grid                      on change [1]
 ``/field/surface``              Mesh3D of U on a sub-grid (at most 64 vertices a side),  on change [1]
                                 height ``min(U, u_max) / u_max * SURFACE_HEIGHT_FRAC *
@@ -53,12 +56,12 @@ path                            content                                         
 ``/controller/NAME``            a controller's own drawings, ``ControlTrace.viz`` (a   on change
                                 :class:`~ebapf_sim.types.Viz`): circles (Ellipses2D),
                                 points (Points2D), text (TextDocument); e.g. ``ebapf_plus``'s
-                                ``/controller/minima``, ``/controller/followed_point``
+                                ``/controller/path`` (its planned path)
 ``/events``                     TextLog (+ a ``kind`` component), one row per Event    on event
 ==============================  =====================================================  =============
 
 [1] at step 0, whenever the sources change, and when the known grid changed and at least
-``field_every`` steps have passed since the last field; the occupancy also at the end.
+``field_every`` steps have passed since the last field.
 [2] whenever ``trace.sources_changed``.
 [3] one row per step ``0 .. steps-1`` (the pose at which the step was sensed), plus the final pose at
 ``steps`` when the episode ended at the goal or by timeout (``/robot``, ``/robot/path``,

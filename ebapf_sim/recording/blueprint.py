@@ -27,7 +27,7 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float]) -> rrb.Bluepr
     world = rrb.Spatial2DView(
         name="World", origin="/", contents=contents, background=[25, 25, 25],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin - m, xmax + m], y_range=[-(ymax + m), -(ymin - m)]),
-        overrides={entity_path("path", r): trail for r in roots})
+        overrides={entity_path(k, r): trail for r in roots for k in ("path", "occupancy")})
     cx, cy, span = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax), max(xmax - xmin, ymax - ymin)
     surfaces = [rrb.Spatial3DView(
         name=f"Potential surface {r}".strip(), origin=entity_path("surface", r), background=[25, 25, 25],

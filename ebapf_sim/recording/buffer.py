@@ -33,6 +33,9 @@ class StepBuffer:
         self.ends = np.zeros((capacity, rays, 2), np.float64)
         self.hits = np.zeros((capacity * rays, 2), np.float64)
         self.hit_len = np.zeros(capacity, np.int64)
+        self.occ = np.zeros((capacity * rays, 2), np.float64)  # newly known occupied cells (at most one per beam)
+        self.occ_len = np.zeros(capacity, np.int64)
+        self.no = 0
         self.has_scan = np.zeros(capacity, bool)
         self.n = 0
         self.nh = 0
@@ -42,7 +45,8 @@ class StepBuffer:
     def full(self) -> bool:
         return self.n >= self.cap
 
-    def append(self, rec: StepRecord, z: float) -> None:
+    def append(self, rec: StepRecord, z: float, new_cells: np.ndarray) -> None:
+        """One step, with the centres of the occupied cells that became known at it."""
         k = self.n
         self.step[k] = rec.step
         self.time[k] = rec.time_s
@@ -64,10 +68,20 @@ class StepBuffer:
         self.hit_len[k] = h
         self.has_scan[k] = True
         self.nh += h
+        self._add_cells(k, new_cells)
         self.n = k + 1
 
-    def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float, z: float) -> None:
-        """A row with only the pose and the distance to the goal (the final state)."""
+    def _add_cells(self, k: int, cells: np.ndarray) -> None:
+        c = cells.shape[0]
+        if self.no + c > self.occ.shape[0]:
+            self.occ = np.concatenate([self.occ, np.zeros((max(c, self.occ.shape[0]), 2))])
+        self.occ[self.no:self.no + c] = cells
+        self.occ_len[k] = c
+        self.no += c
+
+    def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float, z: float,
+                    new_cells: np.ndarray | None = None) -> None:
+        """A row with only the pose, the distance to the goal and the cells seen there (the final state)."""
         if self.full:
             raise RuntimeError("flush before append_pose")
         k = self.n
@@ -75,6 +89,7 @@ class StepBuffer:
         self.metrics[:, k] = np.nan
         self.metrics[0, k] = dist
         self.hit_len[k] = 0
+        self._add_cells(k, np.zeros((0, 2)) if new_cells is None else new_cells)
         self.has_scan[k] = False
         self.n = k + 1
 
@@ -87,6 +102,7 @@ class StepBuffer:
             self.prev = self.pos[self.n - 1].copy()
         self.n = 0
         self.nh = 0
+        self.no = 0
 
     def batches(self, root: str) -> Iterator[tuple[str, list[rr.TimeColumn], Any]]:
         """``(entity, indexes, columns)`` for every per-step entity.
@@ -108,6 +124,12 @@ class StepBuffer:
         xyz = np.column_stack([pos, self.z[:n]])
         yield entity_path("surface_robot", root), every, rr.Points3D.columns(positions=xyz)
         yield entity_path(METRICS[0], root), every, rr.Scalars.columns(scalars=metrics[0])
+        occ_len = self.occ_len[:n].copy()
+        if occ_len.any():
+            rows = np.flatnonzero(occ_len)  # only the steps that added cells
+            cells = _time_columns(steps[rows].copy(), times[rows].copy())
+            yield entity_path("occupancy", root), cells, rr.Points2D.columns(
+                positions=self.occ[:self.no].copy()).partition(occ_len[rows])
         if m == 0:
             return
         idx = every if m == n else _time_columns(steps[:m].copy(), times[:m].copy())

@@ -109,23 +109,25 @@ class RerunRecorder:
         path: the ``.rrd`` file (checked with :func:`check_record_path`; the file is created at
             :meth:`begin`). Ignored when ``stream`` is given.
         recording_id: defaults to :func:`default_recording_id` of the episode.
-        field_every: fewest steps between two field/occupancy images caused by grid changes.
+        field_every: fewest steps between two field images caused by grid changes.
         entity_root: prefix of every entity path (``""``: paths start at ``/``).
         stream: log into this existing stream (see :class:`SharedRecording`); :meth:`end` then
             flushes but does not disconnect it, and no blueprint or file is set up.
         blueprint: embed the default blueprint in the file.
-        u_max: top of the potential's colour and height range (J).
+        u_max: top of the potential's colour and height range (J); ``None`` (the default): 1.1 times
+            the potential at the robot in the first field image (at least 1 J), so the start is just below
+            the top of the range on any world (30 J at the paper worlds' scale, more on a big map).
         batch_steps: steps buffered between two ``send_columns`` batches.
         color: RGBA of the robot and its path (default orange).
     """
 
     def __init__(self, path: str | os.PathLike | None, *, recording_id: str | None = None, field_every: int = 100,
                  entity_root: str = "", stream: rr.RecordingStream | None = None, blueprint: bool = True,
-                 u_max: float = U_MAX_J, batch_steps: int = BATCH_STEPS,
+                 u_max: float | None = None, batch_steps: int = BATCH_STEPS,
                  color: tuple[int, int, int, int] = C_ROBOT):
         if field_every < 1:
             raise ValueError("field_every: must be >= 1")
-        if not (math.isfinite(u_max) and u_max > 0):
+        if u_max is not None and not (math.isfinite(u_max) and u_max > 0):
             raise ValueError("u_max: must be a finite number > 0")
         self.path = None if stream is not None or path is None else check_record_path(path)
         if self.path is None and stream is None:
@@ -135,7 +137,8 @@ class RerunRecorder:
         self.root = entity_root.strip("/")
         if self.root and not _ROOT_RE.fullmatch(self.root):
             raise ValueError(f"entity_root {entity_root!r}: use letters, digits, '_', '-', '.' (and '/')")
-        self.u_max = float(u_max)
+        self._u_max_given = None if u_max is None else float(u_max)
+        self.u_max = U_MAX_J if u_max is None else float(u_max)
         self.batch_steps = int(batch_steps)
         self.color = color
         self._blueprint = blueprint
@@ -149,8 +152,8 @@ class RerunRecorder:
         self._buf: StepBuffer | None = None
         self._last_field_step = -(10**9)
         self._grid_dirty = False
-        self._last_occ_step = -(10**9)
-        self._occ_version = -1
+        self._occ_n = 0  # occupied cells of the grid already buffered
+        self.u_max = U_MAX_J if self._u_max_given is None else self._u_max_given
         self._grid = None
         self._geom: FieldGeometry | None = None
         self._zgrid: np.ndarray | None = None  # the last potential image, quantised
@@ -160,7 +163,6 @@ class RerunRecorder:
         self._goal = (0.0, 0.0)
         self._bounds: tuple[float, ...] | None = None
         self._viz_last: dict[tuple[str, str], Any] = {}
-        self._occ_frame: tuple | None = None
 
     # -- context manager ------------------------------------------------------------------------
     def __enter__(self) -> RerunRecorder:
@@ -200,6 +202,7 @@ class RerunRecorder:
         seed = meta.get("seed", 0)
         params = dict(meta.get("params", {}))
         self._dt = params.get("dt")
+        self._cell = params.get("cell")
         if self.recording_id is None:
             self.recording_id = default_recording_id(world.name, controller, seed)
         if self._owns_stream:
@@ -221,10 +224,9 @@ class RerunRecorder:
         self._last_step, self._last_time = rec.step, rec.time_s
         self._grid = rec.grid
         if rec.field is not None:
+            if self._geom is None and self._u_max_given is None:
+                self._set_u_max(rec.field, rec.position)
             self._log_field(rec.step, rec.time_s, rec.field)
-        if rec.grid.version != self._occ_version and (
-                rec.field is not None or rec.step - self._last_occ_step >= self.field_every):
-            self._log_occupancy(rec.step, rec.time_s, rec.grid)
         if rec.trace.sources_changed:
             self._log_sources(rec.step, rec.time_s, rec.trace.sources)
         for event in rec.trace.events:
@@ -232,7 +234,7 @@ class RerunRecorder:
         if rec.trace.viz is not None:
             self._log_viz(rec.step, rec.time_s, rec.trace.viz)
         assert self._buf is not None
-        self._buf.append(rec, self._surface_z(rec.position))
+        self._buf.append(rec, self._surface_z(rec.position), self._new_cells(rec.grid))
         if self._buf.full:
             self._flush()
 
@@ -286,7 +288,7 @@ class RerunRecorder:
         run = {"world": world.name, "world_source": str(world.source), "controller": controller, "seed": seed,
                "version": ebapf_sim.__version__, "rerun_version": rr.__version__,
                "recording_id": self.recording_id, "entity_root": self.root, "field_every": self.field_every,
-               "u_max": self.u_max, "force_m_per_n": FORCE_M_PER_N, "force_max_m": FORCE_MAX_M}
+               "u_max": self._u_max_given or 0.0, "force_m_per_n": FORCE_M_PER_N, "force_max_m": FORCE_MAX_M}
         run["world_toml"] = world.to_toml()
         s.send_property(self._prop("run"), rr.AnyValues(**_plain(run)))
         if params:
@@ -317,6 +319,10 @@ class RerunRecorder:
               static=True)
         s.log(p("scan"), rr.LineStrips2D.from_fields(radii=lw / 4, colors=[C_RAY], draw_order=15), static=True)
         s.log(p("hits"), rr.Points2D.from_fields(radii=1.5 * lw, colors=[C_HIT], draw_order=16), static=True)
+        cell = float(self._cell) if isinstance(self._cell, int | float) and self._cell > 0 else 0.1
+        # known cells: at least 1.5 line widths, so that walls read on a big map too
+        s.log(p("occupancy"), rr.Points2D.from_fields(radii=max(0.5 * cell, 1.5 * lw), colors=[C_OCCUPIED],
+                                                      draw_order=-10), static=True)
         for key in FORCES:
             s.log(p(key), rr.Arrows2D.from_fields(radii=lw, colors=[C_FORCE[key]], draw_order=40), static=True)
         label = f"{self.root}: " if self.root else ""
@@ -345,15 +351,14 @@ class RerunRecorder:
         s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
         return g
 
-    def _occupancy_frame(self, grid: Any) -> None:
-        """Log the occupancy image's transform and colours once (the map's cells, not the field's pixels)."""
-        key = (grid.occ.shape, grid.x0, grid.y0, grid.cell_m)
-        if self._occ_frame == key:
-            return
-        self._occ_frame = key
-        t = rr.Transform3D(translation=[grid.x0, grid.y0, 0.0], scale=[grid.cell_m, grid.cell_m, 1.0])
-        self._stream.log(self._p("occupancy"), t, rr.AnnotationContext([(0, "free", (0, 0, 0, 0)),
-                                                                        (1, "occupied", C_OCCUPIED)]), static=True)
+    def _set_u_max(self, f: FieldImage, pos: np.ndarray) -> None:
+        """The automatic colour range: 1.1 x the potential at the robot in the first image (>= 1 J)."""
+        h, w = f.u.shape
+        ix = min(max(int((float(pos[0]) - f.x0) / f.cell_m), 0), w - 1)
+        iy = min(max(int((float(pos[1]) - f.y0) / f.cell_m), 0), h - 1)
+        u = float(f.u[iy, ix])
+        self.u_max = max(1.0, 1.1 * u) if math.isfinite(u) else U_MAX_J
+        self._stream.send_property(self._prop("field"), rr.AnyValues(u_max_j=self.u_max))
 
     def _log_field(self, step: int, time_s: float, f: FieldImage) -> None:
         self._last_field_step = step
@@ -376,13 +381,12 @@ class RerunRecorder:
             return 0.0
         return g.height_at(q, float(pos[0]), float(pos[1]))
 
-    def _log_occupancy(self, step: int, time_s: float, grid: Any) -> None:
-        self._occ_version = grid.version
-        self._last_occ_step = step
-        self._at(step, time_s)
-        self._occupancy_frame(grid)
-        # a copy: rerun may read the array later, on another thread, and the grid keeps changing
-        self._stream.log(self._p("occupancy"), rr.SegmentationImage(grid.occ.astype(np.uint8), draw_order=-10))
+    def _new_cells(self, grid: Any) -> np.ndarray:
+        """Centres of the occupied cells that became known since the last call (a copy)."""
+        n = grid.n_occupied
+        cells = grid.occupied_centers[self._occ_n:n].copy()
+        self._occ_n = n
+        return cells
 
     def _log_sources(self, step: int, time_s: float, sources: tuple[VirtualSource, ...]) -> None:
         self._at(step, time_s)
@@ -443,9 +447,8 @@ class RerunRecorder:
         final = next((e for e in fresh if e.kind in _TERMINAL_KINDS and e.step == self._last_step + 1), None)
         if final is not None:
             self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
-                                  math.dist(final.position, self._goal), self._surface_z(final.position))
-        if self._grid is not None and self._grid.version != self._occ_version:
-            self._log_occupancy(max(self._last_step, 0), self._last_time, self._grid)
+                                  math.dist(final.position, self._goal), self._surface_z(final.position),
+                                  None if self._grid is None else self._new_cells(self._grid))
 
     def _time_of(self, step: int) -> float:
         if self._dt is not None:
