@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -71,6 +71,7 @@ _SLACK_RAD = 0.01  # each node's interval of tangent directions is widened by th
 _INDEX_MIN_NODES = 1024  # in smaller graphs every node is tried (as fast as the index there)
 _RASTER_CELLS_MAX = 1 << 22  # beyond this many cells there is no raster (the exact test alone decides)
 _RASTER_SAMPLES = 16  # raster samples along each tangent partner's segment
+_SEPARATION_AFTER = 2000  # expansions short of the goal before start and goal are checked for separation
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -211,7 +212,7 @@ def shortest_path(polygons: Iterable[shapely.Geometry], start: Sequence[float], 
 
 
 def _build(polygons: list, start, goal, radius_m: float, bounds, quad_segs: int
-           ) -> OptimalPath | tuple[_Graph, _TangentIndex, _BlockedRaster]:
+           ) -> OptimalPath | tuple[_Graph, _TangentIndex, _BlockedRaster, Callable[[], bool]]:
     """The search's inputs, or the answer when no search is needed (coincident ends, an end out of
     the box, a free straight line)."""
     start_xy, goal_xy = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
@@ -238,7 +239,26 @@ def _build(polygons: list, start, goal, radius_m: float, bounds, quad_segs: int
     graph = _Graph(attrs=np.column_stack([nodes, u[:, ::-1] * [1.0, -1.0], v[:, ::-1] * [1.0, -1.0]]),
                    loose=loose, tol=-_TANGENT_TOL * float(np.ptp(nodes, axis=0).max()) ** 2,
                    obstacles=obstacles, clear_m=clear)
-    return graph, _TangentIndex(graph, u, v), _BlockedRaster(obstacles, lower, upper, clear)
+    index, raster = _TangentIndex(graph, u, v), _BlockedRaster(obstacles, lower, upper, clear)
+    return graph, index, raster, lambda: _separated(polygons, ends, clear, bounds, quad_segs)
+
+
+def _separated(polygons: list, ends: np.ndarray, clear: float, bounds, quad_segs: int) -> bool:
+    """Whether start and goal lie in different parts of a region that holds every edge of the graph.
+
+    Edges keep more than ``clear`` from the obstacles and stay in the box shrunk by ``r - 1e-9``.
+    Shapely's buffer puts its vertices on the offset circles (its arcs are inscribed), so the box
+    shrunk by ``s = clear - 1e-9`` minus the obstacles buffered by ``s`` contains every edge: a path
+    never leaves one of its parts. An end in no part has no edge.
+    """
+    xmin, ymin, xmax, ymax = bounds
+    s = clear - _TOL_M
+    region = box(xmin + s, ymin + s, xmax - s, ymax - s)
+    if polygons:
+        region = region.difference(shapely.union_all(shapely.buffer(polygons, s, quad_segs=quad_segs)))
+    parts = shapely.get_parts(region)
+    start_in, goal_in = (shapely.covers(parts, shapely.Point(end)) for end in ends)
+    return not (start_in & goal_in).any()
 
 
 class _TangentIndex:
@@ -327,11 +347,14 @@ class _BlockedRaster:
         return self.inside[ij[..., 1] * self.nx + ij[..., 0]].any(axis=1)
 
 
-def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster) -> OptimalPath:
+def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster, separated: Callable[[], bool]
+           ) -> OptimalPath:
     """A* from node 0 to node 1; an edge is tested when it is popped (lazy), never when queued.
 
     An expansion's queued edges wait as one batch sorted by ``f = g + heuristic``; the heap holds
-    each batch's next edge only, so edges longer than the optimum allows are never pushed.
+    each batch's next edge only, so edges longer than the optimum allows are never pushed. A search
+    still short of the goal after ``_SEPARATION_AFTER`` expansions asks ``separated()`` once, so an
+    unreachable goal in a walled-off region does not cost the whole start region.
     """
     nodes = graph.nodes
     to_goal = np.hypot(nodes[:, 0] - nodes[1, 0], nodes[:, 1] - nodes[1, 1])
@@ -339,6 +362,7 @@ def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster) -> Optim
     parent = np.full(len(nodes), -1, dtype=np.int64)
     batches: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (f, g, node) of each expansion's edges
     heap = [(float(to_goal[0]), 0.0, 0, -1, -1, 0)]  # f, g, node, from, batch, position in the batch
+    expanded = 0
     while heap:
         _, g, v, p, b, k = heapq.heappop(heap)
         if b >= 0 and k + 1 < len(batches[b][2]):  # the batch's next edge takes this one's place
@@ -350,6 +374,9 @@ def _astar(graph: _Graph, index: _TangentIndex, raster: _BlockedRaster) -> Optim
         parent[v] = p
         if v == 1:
             return _result(g, nodes[_trace(parent)])
+        expanded += 1
+        if expanded == _SEPARATION_AFTER and separated():
+            break
         nb = index.partners(v, open_)
         nb = nb[~raster.blocked(nodes[v], nodes[nb])]
         if not len(nb):

@@ -223,6 +223,23 @@ def test_a_hole_is_closed_from_outside():
         math.dist(outside, (23.0, 1.0)))
 
 
+def test_a_walled_off_goal_is_answered_without_searching_the_start_region():
+    # a 60 m x 30 m field of 1 m pillars (thousands of corners), the goal in a walled pocket
+    pillars = [shapely.box(x, y, x + 1, y + 1) for x in range(2, 50, 3) for y in range(2, 28, 3)]
+    pocket = shapely.box(52, 10, 58, 20).difference(shapely.box(53, 11, 57, 19))
+    bounds = (0.0, 0.0, 60.0, 30.0)
+    built = _build([*pillars, pocket], (1.0, 1.0), (55.0, 15.0), R, bounds, QUAD_SEGS)
+    graph, _, _, separated = built
+    assert len(graph.attrs) > 5000
+    assert separated()
+    assert shortest_path([*pillars, pocket], (1.0, 1.0), (55.0, 15.0), R, bounds).length_m is None
+    # a door as wide as the disc (plus 1e-6 m): the region that holds every edge is connected
+    tight = pocket.difference(shapely.box(52, 15 - R - 5e-7, 53, 15 + R + 5e-7))
+    assert not _build([*pillars, tight], (1.0, 1.0), (55.0, 15.0), R, bounds, QUAD_SEGS)[3]()
+    wide = pocket.difference(shapely.box(52, 14, 53, 16))
+    assert shortest_path([*pillars, wide], (1.0, 1.0), (55.0, 15.0), R, bounds).length_m is not None
+
+
 def test_an_end_in_collision_or_out_of_the_box_is_unreachable():
     block = [shapely.box(9, 4, 11, 6)]
     bounds = (0.0, 0.0, 20.0, 10.0)
@@ -260,6 +277,8 @@ def test_lazy_search_equals_the_whole_graph_on_grid_maps(seed, radius, quad_segs
     if reference is None:
         assert path.length_m is None
         return
+    built = _build(polygons, start, goal, radius, bounds, quad_segs)
+    assert isinstance(built, OptimalPath) or not built[3]()  # a path exists: never "separated"
     assert path.length_m == pytest.approx(reference, abs=1e-9)
     if len(path.waypoints) > 1 and polygons:
         assert shapely.LineString(path.waypoints).distance(shapely.union_all(polygons)) >= radius - 1e-9
@@ -285,7 +304,7 @@ def built_graph(seed: int):
 
 @pytest.mark.parametrize("seed", [3, 4])
 def test_tangent_index_finds_every_tangent_pair(seed):
-    _, (graph, index, _) = built_graph(seed)
+    _, (graph, index, _, _) = built_graph(seed)
     n = len(graph.attrs)
     assert n > 1000
     everyone, every = np.ones(n, dtype=bool), np.arange(n)
@@ -328,7 +347,7 @@ def test_tangent_index_finds_pairs_closer_than_its_slack_covers():
 
 
 def test_raster_only_certifies_blocked_segments():
-    polygons, (graph, _, raster) = built_graph(5)
+    polygons, (graph, _, raster, _) = built_graph(5)
     obstacles = shapely.union_all(polygons)
     rng = np.random.default_rng(5)
     nodes = graph.attrs[:, :2]
