@@ -284,7 +284,7 @@ def test_map_file_problems(tmp_path):
     assert str(error(read_grid_map, tmp_path / "none.map")) == f"{tmp_path / 'none.map'}: file: no such file"
     binary = tmp_path / "bin.map"
     binary.write_bytes(b"type octile\n\xff\xfe")
-    assert error(read_grid_map, binary).message.startswith("not a text file")
+    assert error(read_grid_map, binary).message.startswith("not valid UTF-8")
     assert error(read_grid_map, tmp_path / "w.png").message.startswith("not a map file")
     assert error(read_grid_map, TINY, cell_m=0.0).key == "cell_m"
     assert error(read_grid_map, TINY_ROS, cell_m=1.0).message.startswith("a ROS map has its own resolution")

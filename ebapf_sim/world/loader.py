@@ -47,6 +47,19 @@ def load_world(path: str | os.PathLike) -> WorldSpec:
         WorldError: the file is missing, unreadable, not UTF-8, not TOML, empty, or not a valid world.
     """
     source = os.fspath(path)
+    text = read_text(source)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise WorldError(source, "toml", str(exc)) from None
+    if not data:
+        raise WorldError(source, "file", "empty world file")
+    return world_from_dict(data, source=source)
+
+
+def read_text(source: str) -> str:
+    """The file ``source`` as UTF-8 text, or a one-line :class:`WorldError` (missing, a directory,
+    unreadable, not UTF-8)."""
     file = Path(source)
     if file.is_dir():
         raise WorldError(source, "file", "is a directory")
@@ -57,17 +70,10 @@ def load_world(path: str | os.PathLike) -> WorldSpec:
     except OSError as exc:
         raise WorldError(source, "file", f"cannot read ({exc.strerror or exc})") from None
     try:
-        text = raw.decode("utf-8-sig")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         message = f"not valid UTF-8 (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
         raise WorldError(source, "file", message) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise WorldError(source, "toml", str(exc)) from None
-    if not data:
-        raise WorldError(source, "file", "empty world file")
-    return world_from_dict(data, source=source)
 
 
 def world_from_dict(data: dict, *, source: str = "<memory>") -> WorldSpec:

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ebapf_sim.validate import did_you_mean
+from ebapf_sim.world.loader import read_text
 from ebapf_sim.world.spec import WorldError
 
 __all__ = ["GridMap", "read_grid_map", "read_movingai", "read_ros_map", "read_scen"]
@@ -296,20 +297,7 @@ def read_scen(path: str | os.PathLike, index: int, grid: GridMap
 
 def _text(source: str) -> str:
     """The file as text (ASCII/UTF-8), or a one-line error."""
-    file = Path(source)
-    if file.is_dir():
-        raise WorldError(source, "file", "is a directory")
-    if not file.exists():
-        raise WorldError(source, "file", "no such file")
-    try:
-        raw = file.read_bytes()
-    except OSError as exc:
-        raise WorldError(source, "file", f"cannot read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise WorldError(source, "file", f"not a text file (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
-                         ) from None
+    text = read_text(source)
     if not text.strip():
         raise WorldError(source, "file", "empty file")
     return text
