@@ -119,7 +119,7 @@ class Episode:
         timer: a :class:`PhaseTimer` to charge each phase's wall time to (``None``: not timed).
 
     Every parameter is checked here, before anything runs: a bad one raises :class:`ParamError`
-    (including those that depend on the robot, such as ``dt``/``substeps`` or EB-APF's source range).
+    (including those that depend on the robot, such as ``dt_s``/``substeps`` or EB-APF's source range).
     Same world, controller, parameters and seed give the same trajectory, bit for bit.
     """
 
@@ -145,7 +145,7 @@ class Episode:
         self.task = TaskInfo(goal=np.array(world.goal.position, dtype=float), goal_tolerance_m=world.goal.tolerance_m,
                              robot_radius_m=robot.radius_m, robot_mass_kg=robot.mass_kg,
                              max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
-                             dt_s=self.sim_params.dt, bounds=world.bounds)
+                             dt_s=self.sim_params.dt_s, bounds=world.bounds)
         self._sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m, fov_deg=world.sensor.fov_deg,
                                    noise_std_m=world.sensor.noise_std_m, edges=world.edges(), bounds=world.bounds)
         self._check()
@@ -155,7 +155,7 @@ class Episode:
     def _check(self) -> None:
         """Raise :class:`ParamError` now for parameters that only the robot and the task can judge."""
         try:
-            Simulation.check_step(self.world, dt=self.sim_params.dt, substeps=self.sim_params.substeps)
+            Simulation.check_step(self.world, dt=self.sim_params.dt_s, substeps=self.sim_params.substeps)
             self.controller.reset(rng=np.random.default_rng(0), task=self.task)
         except ParamError:
             raise
@@ -175,8 +175,8 @@ class Episode:
         sp = self.sim_params
         sensor_ss, ctrl_ss = np.random.SeedSequence(self.seed).spawn(2)
         self._noise_rng = np.random.default_rng(sensor_ss)
-        self.sim = Simulation(self.world, dt=sp.dt, substeps=sp.substeps)
-        self.grid = OccupancyGrid(self.world.bounds, sp.cell)
+        self.sim = Simulation(self.world, dt=sp.dt_s, substeps=sp.substeps)
+        self.grid = OccupancyGrid(self.world.bounds, sp.cell_m)
         self.controller.reset(rng=np.random.default_rng(ctrl_ss), task=self.task)
         self.params = {**dataclasses.asdict(sp), **_params_of(self.controller)}
         self._recording = self.recorder is not None
@@ -260,7 +260,7 @@ class Episode:
         return EpisodeResult(
             world=self.world.name, controller=self.controller.name, seed=self.seed,
             reached_goal=self.outcome == "reached_goal", outcome=self.outcome, steps=self.steps,
-            max_steps=self.sim_params.max_steps, sim_time_s=round(self.steps * self.sim_params.dt, 9),
+            max_steps=self.sim_params.max_steps, sim_time_s=round(self.steps * self.sim_params.dt_s, 9),
             path_length_m=self.path_length_m, optimal_length_m=None, collisions=self.sim.contacts,
             min_clearance_m=self.min_clearance_m, equilibria=int(c.get("equilibria", 0)),
             sources_injected=int(c.get("sources_injected", 0)), wall_time_s=wall,
@@ -297,7 +297,7 @@ class Episode:
             self._heading = math.atan2(vel[1], vel[0])
         scan = self._sense(pos)
         new_cells = self._map(scan)
-        self.obs = Observation(step=step, time_s=step * self.sim_params.dt, position=pos, velocity=vel, scan=scan,
+        self.obs = Observation(step=step, time_s=step * self.sim_params.dt_s, position=pos, velocity=vel, scan=scan,
                                grid=self.grid, new_cells=new_cells)
 
     def _timed(self, phase: str, fn: Callable[..., Any], *args: Any) -> Any:

@@ -3,19 +3,19 @@
 Potentials (``d`` = distance to the goal, ``rho`` = clearance = distance to the nearest known
 obstacle cell centre minus the robot radius):
 
-* attractive: ``U_att = 0.5*ka*d**2`` for ``d <= d_max``, then a cone
-  ``0.5*ka*d_max**2 + q*(d - d_max)`` (the paper's D and Q): the pull is ``ka*d``, capped at ``q``.
-* repulsive (Khatib): ``U_rep = 0.5*kr*(1/rho - 1/rho0)**2`` for ``rho_min <= rho <= rho0``, 0 beyond
-  ``rho0``. Below ``rho_min`` the potential continues along its tangent, so it stays finite at contact
+* attractive: ``U_att = 0.5*ka*d**2`` for ``d <= d_max_m``, then a cone
+  ``0.5*ka*d_max_m**2 + q_n*(d - d_max_m)`` (the paper's D and Q): the pull is ``ka*d``, capped at ``q_n``.
+* repulsive (Khatib): ``U_rep = 0.5*kr*(1/rho - 1/rho0_m)**2`` for ``rho_min_m <= rho <= rho0_m``, 0 beyond
+  ``rho0_m``. Below ``rho_min_m`` the potential continues along its tangent, so it stays finite at contact
   (and inside an obstacle) while its gradient keeps its largest value, pointing out of the obstacle.
 * virtual sources: the same Khatib law around a point, with their own gain and range; the tangent
-  continuation starts where the source's force reaches ``source_fmax``, which caps each source's push
+  continuation starts where the source's force reaches ``source_fmax_n``, which caps each source's push
   while keeping it an exact gradient.
 
 The force used by the controller is ``-grad U`` of exactly these functions, evaluated at the robot's
 position (continuous, not floored to a cell); :meth:`PotentialField.image` samples the same functions
 at cell centres for display. Per-step cost: the nearest known obstacle is searched in a window of
-radius ``rho0 + radius`` around the robot, so it does not depend on the grid's size.
+radius ``rho0_m + radius`` around the robot, so it does not depend on the grid's size.
 """
 
 from __future__ import annotations
@@ -36,19 +36,28 @@ IMAGE_SIDE = 128  # display images are subsampled to at most about this many pix
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FieldParams:
-    """Gains and ranges of the potential field (SI units)."""
+    """Gains and ranges of the potential field (SI units).
+
+    Attributes:
+        ka: attractive gain (N/m).
+        q_n: cap on the attractive force beyond ``d_max_m`` (N); the paper's Q.
+        d_max_m: distance to the goal beyond which the pull is ``q_n`` (m); the paper's D.
+        kr: Khatib repulsive gain (N·m).
+        rho0_m: obstacle influence range, as clearance (m).
+        rho_min_m: clearance below which the repulsive potential continues linearly (m).
+    """
 
     ka: float = 1.0
-    q: float = 2.0
-    d_max: float = 2.0
+    q_n: float = 2.0
+    d_max_m: float = 2.0
     kr: float = 0.5
-    rho0: float = 1.0
-    rho_min: float = 0.02
+    rho0_m: float = 1.0
+    rho_min_m: float = 0.02
 
     def __post_init__(self) -> None:
-        require_positive(self, ("ka", "q", "d_max", "kr", "rho0", "rho_min"))
-        if self.rho_min >= self.rho0:
-            raise ValueError("rho_min: must be < rho0")
+        require_positive(self, ("ka", "q_n", "d_max_m", "kr", "rho0_m", "rho_min_m"))
+        if self.rho_min_m >= self.rho0_m:
+            raise ValueError("rho_min_m: must be < rho0_m")
 
 
 def capped_quadratic(e: float, k: float, e_cap: float, slope: float) -> tuple[float, float]:
@@ -139,11 +148,11 @@ class FieldSample:
 class PotentialField:
     """Evaluates the total potential of a known grid, a goal and virtual sources."""
 
-    def __init__(self, params: FieldParams, *, robot_radius_m: float, source_fmax: float = math.inf):
+    def __init__(self, params: FieldParams, *, robot_radius_m: float, source_fmax_n: float = math.inf):
         self.params = params
         self.radius = float(robot_radius_m)
-        self.source_fmax = float(source_fmax)
-        self._search_m = params.rho0 + self.radius
+        self.source_fmax_n = float(source_fmax_n)
+        self._search_m = params.rho0_m + self.radius
 
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
@@ -151,8 +160,8 @@ class PotentialField:
         p = self.params
         dx, dy = x - float(goal[0]), y - float(goal[1])
         d = math.hypot(dx, dy)
-        u, du = capped_quadratic(d, p.ka, p.d_max, p.q)
-        if d <= p.d_max:  # du = ka*d: the pull is -ka*(dx, dy), also at the goal itself
+        u, du = capped_quadratic(d, p.ka, p.d_max_m, p.q_n)
+        if d <= p.d_max_m:  # du = ka*d: the pull is -ka*(dx, dy), also at the goal itself
             return u, -p.ka * dx, -p.ka * dy
         return u, -du * dx / d, -du * dy / d
 
@@ -173,7 +182,7 @@ class PotentialField:
             dist = math.sqrt(float(d2[k]))
             nearest = cand[k]
             clearance = dist - self.radius
-            ur, du = khatib(clearance, p.kr, p.rho0, p.rho_min)
+            ur, du = khatib(clearance, p.kr, p.rho0_m, p.rho_min_m)
             if du != 0.0 and dist > 0.0:
                 frx = -du * (x - float(nearest[0])) / dist
                 fry = -du * (y - float(nearest[1])) / dist
@@ -191,7 +200,7 @@ class PotentialField:
         """``(U, Fx, Fy)`` of one virtual source at a point."""
         dx, dy = x - s.position[0], y - s.position[1]
         dist = math.hypot(dx, dy)
-        rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, self.params.rho_min)
+        rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, self.params.rho_min_m)
         u, du = khatib(dist - self.radius, s.gain, s.influence_m, rho_c)
         if du == 0.0 or dist == 0.0:
             return u, 0.0, 0.0
@@ -222,7 +231,7 @@ class PotentialField:
         u, fx, fy = base[0].copy(), base[1].copy(), base[2].copy()
         if grid.n_occupied:
             # cells farther than the reach from the known cells' bounding box feel no repulsion
-            reach = p.rho0 + self.radius
+            reach = p.rho0_m + self.radius
             m = int(math.ceil(reach / c)) + 1
             by0, by1, bx0, bx1 = grid.bbox
             y0, y1, x0, x1 = max(by0 - m, 0), min(by1 + m, grid.ny), max(bx0 - m, 0), min(bx1 + m, grid.nx)
@@ -237,7 +246,7 @@ class PotentialField:
                 ox = (fc - ix[fr, fc]) * c
                 oy = (fr - iy[fr, fc]) * c
                 rep = (np.zeros_like(u), np.zeros_like(u), np.zeros_like(u))
-                self._add_radial(*rep, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0, p.rho_min)
+                self._add_radial(*rep, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0_m, p.rho_min_m)
                 self._rep_cache = cached = (grid, key, rep)
             u += cached[2][0]
             fx += cached[2][1]
@@ -254,7 +263,7 @@ class PotentialField:
             rr, kk = rr.ravel(), kk.ravel()
             ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
             oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
-            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax, p.rho_min)
+            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, p.rho_min_m)
             self._add_radial(u, fx, fy, rr, kk, ox, oy, s.gain, s.influence_m, rho_c)
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
@@ -283,8 +292,8 @@ class PotentialField:
         X, Y = np.meshgrid(grid.x0 + (cols_f + 0.5) * c, grid.y0 + (rows_f + 0.5) * c)
         dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
-        u, du = capped_quadratic_array(d, p.ka, p.d_max, p.q)
-        scale = np.where(d <= p.d_max, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
+        u, du = capped_quadratic_array(d, p.ka, p.d_max_m, p.q_n)
+        scale = np.where(d <= p.d_max_m, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
         images = (u, -scale * dx, -scale * dy)
         self._att_cache = (key, images)
         return images

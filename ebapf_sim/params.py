@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params, param_names
+from ebapf_sim.controllers.registry import canonical_name, canonical_params
 from ebapf_sim.validate import require_positive
 from ebapf_sim.world import WorldSpec
 
@@ -27,24 +28,24 @@ class SimParams:
     """Episode-level parameters (settable with ``--set`` like the controller's).
 
     Attributes:
-        dt: control period (s).
+        dt_s: control period (s).
         substeps: fixed pymunk steps per control period.
-        cell: occupancy-grid cell size (m); 0 means automatic: ``CELL_PER_RADIUS`` times the robot
+        cell_m: occupancy-grid cell size (m); 0 means automatic: ``CELL_PER_RADIUS`` times the robot
             radius (0.1 m for the default 0.25 m robot).
         max_steps: control steps before the episode times out; 0 means automatic: enough to travel
             ``BUDGET_PERIMETERS`` times the world's perimeter at the robot's top speed, and at least
             ``MIN_BUDGET_STEPS`` (4000 on a 20 m world, 40,960 on a 256 m map).
     """
 
-    dt: float = 0.05
+    dt_s: float = 0.05
     substeps: int = 2
-    cell: float = 0.0
+    cell_m: float = 0.0
     max_steps: int = 0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("dt",))
-        if not (self.cell >= 0.0 and math.isfinite(self.cell)):
-            raise ValueError("cell: must be > 0 (or 0: automatic)")
+        require_positive(self, ("dt_s",))
+        if not (self.cell_m >= 0.0 and math.isfinite(self.cell_m)):
+            raise ValueError("cell_m: must be > 0 (or 0: automatic)")
         if self.substeps < 1:
             raise ValueError("substeps: must be an integer >= 1")
         if self.max_steps < 0:
@@ -52,8 +53,8 @@ class SimParams:
 
     def resolved(self, world: WorldSpec) -> SimParams:
         """These parameters with the automatic values (0) replaced by what they are for ``world``."""
-        return dataclasses.replace(self, cell=self.cell or auto_cell(world), max_steps=self.max_steps
-                                   or auto_budget(world, self.dt))
+        return dataclasses.replace(self, cell_m=self.cell_m or auto_cell(world), max_steps=self.max_steps
+                                   or auto_budget(world, self.dt_s))
 
 
 def auto_cell(world: WorldSpec) -> float:
@@ -61,10 +62,10 @@ def auto_cell(world: WorldSpec) -> float:
     return CELL_PER_RADIUS * world.robot.radius_m
 
 
-def auto_budget(world: WorldSpec, dt: float) -> int:
-    """The automatic step budget for ``world`` at control period ``dt`` (s)."""
+def auto_budget(world: WorldSpec, dt_s: float) -> int:
+    """The automatic step budget for ``world`` at control period ``dt_s`` (s)."""
     perimeter = 2.0 * (world.width + world.height)
-    steps = math.ceil(BUDGET_PERIMETERS * perimeter / (world.robot.max_speed_mps * dt) - 1e-9)
+    steps = math.ceil(BUDGET_PERIMETERS * perimeter / (world.robot.max_speed_mps * dt_s) - 1e-9)
     return max(MIN_BUDGET_STEPS, steps)
 
 
@@ -75,11 +76,14 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
                  world: WorldSpec | None = None) -> tuple[SimParams, Any]:
     """Validated ``(SimParams, controller params)`` from the world's ``[controller]`` table and overrides.
 
-    Keys naming a :class:`SimParams` field go to the simulation, the rest to the controller.
-    Raises :class:`ParamError` with a one-line message on an unknown key or a bad value.
+    Keys naming a :class:`SimParams` field go to the simulation, the rest to the controller; in
+    both, an alias of :data:`~ebapf_sim.controllers.registry.PARAM_ALIASES` stands for its
+    canonical name (an override replaces the world's value whichever of the two names each uses).
+    Raises :class:`ParamError` with a one-line message on an unknown key, a bad value, or an alias
+    given together with its canonical name.
     """
     merged: dict[str, Any] = _world_table(controller, world) if world is not None else {}
-    merged.update(overrides or {})
+    merged.update(canonical_params(overrides))
     sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
     coerced = {}
     for k, v in sim_kw.items():
@@ -101,12 +105,12 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
 
 def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:
     """The :class:`SimParams` part of ``overrides`` alone (keys of no simulation field are ignored)."""
-    sim, _ = split_params("apf", {k: v for k, v in (overrides or {}).items() if k in SIM_KEYS})
+    sim, _ = split_params("apf", {k: v for k, v in (overrides or {}).items() if canonical_name(k) in SIM_KEYS})
     return sim
 
 
 def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
-    """The world's ``[controller]`` table, keeping the keys this controller (or the simulation) has.
+    """The world's ``[controller]`` table, canonical names, keeping the keys this controller (or the simulation) has.
 
     A key some other registered controller has is skipped (a world may tune EB-APF and still be run
     with classical APF); a key no controller has is an error naming the world file.
@@ -115,10 +119,14 @@ def _world_table(controller: str, world: WorldSpec) -> dict[str, Any]:
     known = set(own)
     for name in controller_names():
         known |= set(param_names(controller_class(name).Params))
+    try:
+        given = canonical_params(dict(world.controller))
+    except ParamError as exc:
+        raise ParamError(f"{world.source}: controller: {exc}") from None
     table = {}
-    for key, value in world.controller:
-        if key not in known:
+    for (key, _), (name, value) in zip(world.controller, given.items(), strict=True):
+        if name not in known:
             raise ParamError(f"{world.source}: controller.{key}: unknown parameter")
-        if key in own:
-            table[key] = value
+        if name in own:
+            table[name] = value
     return table

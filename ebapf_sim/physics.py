@@ -74,7 +74,7 @@ class Simulation:
     def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
         """Raise ``ValueError`` if the robot could move more than its radius in one substep."""
         if world.robot.max_speed_mps * dt / int(substeps) >= world.robot.radius_m:
-            raise ValueError("dt/substeps too large: the robot could move more than its radius per substep")
+            raise ValueError("dt_s/substeps too large: the robot could move more than its radius per substep")
 
     @property
     def position(self) -> np.ndarray:

@@ -102,7 +102,7 @@ def test_virtual_target_tie_is_a_coin_and_targets_stay_in_bounds():
 
 
 @pytest.mark.parametrize(("name", "key", "value"), [
-    ("random_walk", "walk_s", "0"), ("random_walk", "walk_turn_s", "-1"), ("random_walk", "walk_force", "nan"),
+    ("random_walk", "walk_s", "0"), ("random_walk", "walk_turn_s", "-1"), ("random_walk", "walk_force_n", "nan"),
     ("virtual_target", "vt_offset_m", "0"), ("virtual_target", "vt_timeout_s", "inf"),
     ("virtual_target", "vt_side", "left")])
 def test_bad_params_are_rejected(name, key, value):

@@ -122,22 +122,25 @@ def test_summary_of_only_errors():
 
 
 def test_param_sets_grid_product():
-    sets = bench.param_sets({"kr": "1"}, {"R": ["0.5", "1"], "sigma_deg": ["10", "20", "30"]})
+    sets = bench.param_sets({"kr": "1"}, {"source_offset_m": ["0.5", "1"], "sigma_deg": ["10", "20", "30"]})
     assert len(sets) == 6
-    assert sets[0] == {"kr": "1", "R": "0.5", "sigma_deg": "10"}
-    assert sets[-1] == {"kr": "1", "R": "1", "sigma_deg": "30"}
+    assert sets[0] == {"kr": "1", "source_offset_m": "0.5", "sigma_deg": "10"}
+    assert sets[-1] == {"kr": "1", "source_offset_m": "1", "sigma_deg": "30"}
     assert bench.param_sets({}, {}) == [{}]
     with pytest.raises(bench.BenchError, match="also given with --set"):
-        bench.param_sets({"R": "1"}, {"R": ["2"]})
+        bench.param_sets({"source_offset_m": "1"}, {"source_offset_m": ["2"]})
+    with pytest.raises(bench.BenchError, match="--grid R: also given with --set"):  # under its alias
+        bench.param_sets({"source_offset_m": "1"}, {"R": ["2"]})
 
 
 def test_plan_applies_keys_only_where_they_exist_and_dedupes():
     w = tiny_world()
-    tasks = bench.plan_tasks([w], ["apf", "ebapf"], [0, 1], bench.param_sets(FAST, {"R": ["0.8", "1.0"]}),
-                             optimal=False)
-    # apf has no R: it runs once per seed, ebapf once per seed and R
+    tasks = bench.plan_tasks([w], ["apf", "ebapf"], [0, 1],
+                             bench.param_sets(FAST, {"source_offset_m": ["0.8", "1.0"]}), optimal=False)
+    # apf has no source_offset_m: it runs once per seed, ebapf once per seed and value
     assert sorted((t.controller, t.params) for t in tasks if t.seed == 0) == [
-        ("apf", '{"max_steps":300}'), ("ebapf", '{"R":0.8,"max_steps":300}'), ("ebapf", '{"R":1.0,"max_steps":300}')]
+        ("apf", '{"max_steps":300}'), ("ebapf", '{"max_steps":300,"source_offset_m":0.8}'),
+        ("ebapf", '{"max_steps":300,"source_offset_m":1.0}')]
     assert len({t.key for t in tasks}) == len(tasks) == 6
 
 

@@ -42,7 +42,7 @@ def test_run_exits_zero_on_timeout():
     (["--set", "kr"], "expected KEY=VALUE"),
     (["--set", "krr=2"], "krr: unknown parameter"),
     (["--set", "kr=abc"], "kr: expected float"),
-    (["--set", "rho_min=5"], "rho_min"),
+    (["--set", "rho_min_m=5"], "rho_min_m"),
     (["--set", "vanish=later"], "vanish"),
 ])
 def test_bad_flags_exit_2_with_one_line(args, fragment):
@@ -85,15 +85,15 @@ def test_worlds_list_show_validate(tmp_path):
 def test_controllers_lists_parameters():
     r = invoke("controllers")
     assert r.exit_code == 0
-    for key in ("sigma_deg", "source_kr", "rho0", "max_steps"):
+    for key in ("sigma_deg", "source_kr", "rho0_m", "max_steps"):
         assert key in r.stdout
 
 
 def test_a_robot_dependent_bad_parameter_is_bad_input_and_writes_nothing(tmp_path):
     rrd = tmp_path / "x.rrd"
-    r = runner.invoke(app, ["run", "paper_wall_gap", "--set", "source_rho0=0.5", "--record", str(rrd)])
+    r = runner.invoke(app, ["run", "paper_wall_gap", "--set", "source_rho0_m=0.5", "--record", str(rrd)])
     assert r.exit_code == 2
-    assert r.stderr.startswith("error: source_rho0: must exceed R + robot radius")
+    assert r.stderr.startswith("error: source_rho0_m: must exceed source_offset_m + robot radius")
     assert len(r.stderr.strip().splitlines()) == 1
     assert not rrd.exists()
 

@@ -94,8 +94,9 @@ def test_registry_decorator_and_call_forms():
 
 def test_param_names_in_declaration_order():
     names = param_names(controller_class("ebapf").Params)
-    assert names[:7] == ("ka", "q", "d_max", "kr", "rho0", "rho_min", "v")
-    assert names[12:] == ("R", "sigma_deg", "source_kr", "source_rho0", "source_fmax", "vanish")  # after APF's
+    assert names[:7] == ("ka", "q_n", "d_max_m", "kr", "rho0_m", "rho_min_m", "v_mps")
+    assert names[12:] == ("source_offset_m", "sigma_deg", "source_kr", "source_rho0_m", "source_fmax_n",
+                          "vanish")  # after APF's
     assert len(set(names)) == len(names) and param_names(controller_class("apf").Params) == names[:12]
 
 
@@ -130,8 +131,8 @@ def test_params_parsing_and_errors():
         make_params("apf", {"kr": "x"})
     with pytest.raises(ParamError, match="vanish"):
         make_params("ebapf", {"vanish": "sometimes"})
-    with pytest.raises(ParamError, match="R"):
-        make_params("apf", {"R": "1"})  # classical APF has no sources
+    with pytest.raises(ParamError, match="source_offset_m: unknown parameter for controller 'apf'"):
+        make_params("apf", {"source_offset_m": "1"})  # classical APF has no sources
     with pytest.raises(ParamError, match="unknown controller"):
         make_controller("ebapff")
 
@@ -168,5 +169,5 @@ def test_literal_vanish_rule_degenerates_to_apf(world_of):
 
 
 def test_source_must_reach_the_robot(world_of):
-    with pytest.raises(ValueError, match="source_rho0"):
-        run_episode(world_of("paper_collinear"), "ebapf", params={"R": 2.5, "source_rho0": 2.6})
+    with pytest.raises(ValueError, match="source_rho0_m"):
+        run_episode(world_of("paper_collinear"), "ebapf", params={"source_offset_m": 2.5, "source_rho0_m": 2.6})

@@ -143,12 +143,12 @@ def test_defaults_and_validation(world_of):
     p = make_params("ebapf_plus")
     assert isinstance(p, EbapfPlusParams) and p.max_equilibria == 0
     assert make_params("ebapf_plus", {"sigma_deg": "10"}).sigma_deg == 10.0
-    for kw in ({"sigma_deg": "-1"}, {"q": "nan"}, {"q": "0"}, {"vanish": "never"}, {"max_equilibria": "-1"},
-               {"rho0": "1"}, {"kr": "1"}, {"follow_vortex": "2"}):
+    for kw in ({"sigma_deg": "-1"}, {"q_n": "nan"}, {"q_n": "0"}, {"vanish": "never"}, {"max_equilibria": "-1"},
+               {"rho0_m": "1"}, {"rho0": "1"}, {"kr": "1"}, {"follow_vortex": "2"}):
         with pytest.raises(ParamError):
             make_params("ebapf_plus", kw)
-    with pytest.raises(ValueError, match="rho_min"):  # the repulsion's range is twice the stopping distance
-        run_episode(world_of("u_trap"), "ebapf_plus", params={"rho_min": 0.2}, max_steps=5)
+    with pytest.raises(ValueError, match="rho_min_m"):  # the repulsion's range is twice the stopping distance
+        run_episode(world_of("u_trap"), "ebapf_plus", params={"rho_min_m": 0.2}, max_steps=5)
     task = SimpleNamespace(dt_s=0.05, robot_mass_kg=1.0, max_force_n=10.0)
     assert stopping_distance(0.8, task) == pytest.approx(0.8 * 0.05 + 0.64 / 20.0)
 

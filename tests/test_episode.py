@@ -61,8 +61,8 @@ def test_timeout_outcome(world_of):
 def test_unknown_parameter_is_rejected(world_of):
     with pytest.raises(ParamError, match="unknown parameter"):
         run_episode(world_of("paper_collinear"), "apf", params={"nope": 1})
-    with pytest.raises(ParamError, match="dt"):
-        run_episode(world_of("paper_collinear"), "apf", params={"dt": "-1"})
+    with pytest.raises(ParamError, match="dt_s"):
+        run_episode(world_of("paper_collinear"), "apf", params={"dt_s": "-1"})
 
 
 U_TRAP = [[4, 3], [7, 3], [7, 7], [4, 7], [4, 6.4], [6.4, 6.4], [6.4, 3.6], [4, 3.6]]
@@ -207,10 +207,10 @@ def test_caller_supplies_the_force():
 def test_robot_dependent_parameters_fail_before_anything_runs(world_of):
     from ebapf_sim import Episode
 
-    with pytest.raises(ParamError, match="dt/substeps too large"):
-        Episode(world_of("paper_collinear"), "apf", params={"dt": 0.5, "substeps": 1})
-    with pytest.raises(ParamError, match="source_rho0"):
-        Episode(world_of("paper_collinear"), "ebapf", params={"R": 2.5, "source_rho0": 2.6})
+    with pytest.raises(ParamError, match="dt_s/substeps too large"):
+        Episode(world_of("paper_collinear"), "apf", params={"dt_s": 0.5, "substeps": 1})
+    with pytest.raises(ParamError, match="source_rho0_m"):
+        Episode(world_of("paper_collinear"), "ebapf", params={"source_offset_m": 2.5, "source_rho0_m": 2.6})
 
 
 def test_automatic_budget_and_cell_follow_the_world():
@@ -223,10 +223,10 @@ def test_automatic_budget_and_cell_follow_the_world():
                                 "goal": {"position": [size - 1.05, size - 1.05]}})
 
     small = Episode(world(20.0, 0.25), "apf")
-    assert small.sim_params.max_steps == MIN_BUDGET_STEPS and small.sim_params.cell == 0.1
+    assert small.sim_params.max_steps == MIN_BUDGET_STEPS and small.sim_params.cell_m == 0.1
     big = Episode(world(256.0, 0.105), "apf")
     # twice the perimeter (2 x 1024 m) at the robot's top speed (1 m/s) in 0.05 s steps
-    assert big.sim_params.max_steps == 40960 and big.sim_params.cell == pytest.approx(0.042)
+    assert big.sim_params.max_steps == 40960 and big.sim_params.cell_m == pytest.approx(0.042)
     assert Episode(world(256.0, 0.25), "apf", params={"max_steps": 7}).sim_params.max_steps == 7
     r = run_episode(world(20.0, 0.25), "apf", max_steps=5)
-    assert r.max_steps == 5 and r.params["max_steps"] == 5 and r.params["cell"] == 0.1
+    assert r.max_steps == 5 and r.params["max_steps"] == 5 and r.params["cell_m"] == 0.1

@@ -18,7 +18,7 @@ from ebapf_sim.field import (
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import VirtualSource
 
-P = FieldParams()  # ka=1, q=2, d_max=2, kr=0.5, rho0=1, rho_min=0.02
+P = FieldParams()  # ka=1, q_n=2, d_max_m=2, kr=0.5, rho0_m=1, rho_min_m=0.02
 R = 0.25
 GOAL = np.array([8.0, 5.0])
 
@@ -48,9 +48,9 @@ def test_attraction_quadratic_inside_d_max():
 def test_attraction_capped_beyond_d_max():
     f = field()
     s = f.sample(1.0, 5.0, empty_grid(), GOAL)  # 7 m from the goal
-    assert np.hypot(*s.f_att) == pytest.approx(P.q)
-    np.testing.assert_allclose(s.f_att, [P.q, 0.0])
-    assert s.u_att == pytest.approx(0.5 * P.ka * P.d_max**2 + P.q * (7.0 - P.d_max))
+    assert np.hypot(*s.f_att) == pytest.approx(P.q_n)
+    np.testing.assert_allclose(s.f_att, [P.q_n, 0.0])
+    assert s.u_att == pytest.approx(0.5 * P.ka * P.d_max_m**2 + P.q_n * (7.0 - P.d_max_m))
 
 
 def test_capped_quadratic_values_and_slopes():
@@ -63,9 +63,9 @@ def test_capped_quadratic_values_and_slopes():
 def test_capped_quadratic_array_equals_the_scalar_bit_for_bit():
     e = np.random.default_rng(3).uniform(0.0, 6.0, 500)
     e[:3] = [0.0, 2.0, 2.0 + 1e-12]
-    u, du = capped_quadratic_array(e, P.ka, P.d_max, P.q)
+    u, du = capped_quadratic_array(e, P.ka, P.d_max_m, P.q_n)
     for k in range(e.shape[0]):
-        assert (u[k], du[k]) == capped_quadratic(float(e[k]), P.ka, P.d_max, P.q)
+        assert (u[k], du[k]) == capped_quadratic(float(e[k]), P.ka, P.d_max_m, P.q_n)
 
 
 def test_apf_params_are_field_params_with_the_same_defaults():
@@ -73,8 +73,8 @@ def test_apf_params_are_field_params_with_the_same_defaults():
     names = [f.name for f in dataclasses.fields(FieldParams)]
     assert [f.name for f in dataclasses.fields(ApfParams)][:len(names)] == names
     assert all(getattr(ApfParams(), n) == getattr(P, n) for n in names)
-    with pytest.raises(ValueError, match="rho_min"):
-        ApfParams(rho_min=1.5)  # the field's own check runs for the controller's parameters
+    with pytest.raises(ValueError, match="rho_min_m"):
+        ApfParams(rho_min_m=1.5)  # the field's own check runs for the controller's parameters
 
 
 def test_repulsion_khatib_value_and_direction():
@@ -84,14 +84,14 @@ def test_repulsion_khatib_value_and_direction():
     s = f.sample(x, y, g, GOAL)
     rho = 0.5
     assert s.clearance_m == pytest.approx(rho)
-    assert s.u_rep == pytest.approx(0.5 * P.kr * (1 / rho - 1 / P.rho0) ** 2)
-    mag = P.kr * (1 / rho - 1 / P.rho0) / rho**2
+    assert s.u_rep == pytest.approx(0.5 * P.kr * (1 / rho - 1 / P.rho0_m) ** 2)
+    mag = P.kr * (1 / rho - 1 / P.rho0_m) / rho**2
     np.testing.assert_allclose(s.f_rep, [-mag, 0.0], atol=1e-12)
 
 
 def test_zero_repulsion_beyond_rho0():
     g = grid_with([[5.05, 5.05]])
-    s = field().sample(5.05 - (P.rho0 + R + 0.01), 5.05, g, GOAL)
+    s = field().sample(5.05 - (P.rho0_m + R + 0.01), 5.05, g, GOAL)
     assert s.u_rep == 0.0
     np.testing.assert_array_equal(s.f_rep, [0.0, 0.0])
 
@@ -102,16 +102,16 @@ def test_finite_at_contact_and_inside():
     for x in (5.05 - R, 5.05 - R + 0.001, 5.05 - 0.01, 5.05):
         s = f.sample(x, 5.05, g, GOAL)
         assert math.isfinite(s.u) and np.all(np.isfinite(s.f_total))
-    # below rho_min the force keeps its largest value, pointing out of the obstacle
+    # below rho_min_m the force keeps its largest value, pointing out of the obstacle
     s = f.sample(5.05 - R - 0.0, 5.05, g, GOAL)
-    cap = P.kr * (1 / P.rho_min - 1 / P.rho0) / P.rho_min**2
+    cap = P.kr * (1 / P.rho_min_m - 1 / P.rho0_m) / P.rho_min_m**2
     assert np.hypot(*s.f_rep) == pytest.approx(cap)
     assert s.f_rep[0] < 0
 
 
 def test_khatib_continuous_at_rho_min():
-    below = khatib(P.rho_min - 1e-9, 1.0, 1.0, P.rho_min)
-    above = khatib(P.rho_min + 1e-9, 1.0, 1.0, P.rho_min)
+    below = khatib(P.rho_min_m - 1e-9, 1.0, 1.0, P.rho_min_m)
+    above = khatib(P.rho_min_m + 1e-9, 1.0, 1.0, P.rho_min_m)
     assert below[0] == pytest.approx(above[0], rel=1e-6)
     assert below[1] == pytest.approx(above[1], rel=1e-5)
 
@@ -122,7 +122,7 @@ def test_force_is_negative_gradient_finite_differences():
     g = grid_with(pts)
     src = VirtualSource(ident=0, position=(4.0, 4.0), spawn_point=(4.0, 5.0), radius_m=1.0, gain=4.0,
                         influence_m=2.5, born_step=0)
-    f = field(source_fmax=4.0)
+    f = field(source_fmax_n=4.0)
     h = 1e-6
     checked = 0
     for x, y in rng.uniform(1.0, 9.0, size=(300, 2)):
@@ -142,10 +142,10 @@ def test_force_is_negative_gradient_finite_differences():
 def test_source_force_capped():
     src = VirtualSource(ident=0, position=(5.0, 5.0), spawn_point=(5.0, 5.0), radius_m=1.0, gain=4.0,
                         influence_m=2.5, born_step=0)
-    f = field(source_fmax=3.0)
+    f = field(source_fmax_n=3.0)
     mags = [np.hypot(*f.sample(5.0 + d, 5.0, empty_grid(), GOAL, (src,)).f_src) for d in np.linspace(0.26, 3, 60)]
     assert max(mags) == pytest.approx(3.0, rel=1e-6)
-    rc = saturation_clearance(4.0, 2.5, 3.0, P.rho_min)
+    rc = saturation_clearance(4.0, 2.5, 3.0, P.rho_min_m)
     assert 4.0 * (1 / rc - 1 / 2.5) / rc**2 == pytest.approx(3.0, rel=1e-9)
     # beyond its range the source does nothing
     assert np.hypot(*f.sample(5.0 + 2.5 + R + 0.01, 5.0, empty_grid(), GOAL, (src,)).f_src) == 0.0
@@ -156,7 +156,7 @@ def test_image_matches_point_samples():
     g = grid_with(rng.uniform(2.0, 8.0, size=(15, 2)))
     src = VirtualSource(ident=0, position=(3.0, 6.0), spawn_point=(3.0, 5.0), radius_m=1.0, gain=4.0,
                         influence_m=2.5, born_step=0)
-    f = field(source_fmax=4.0)
+    f = field(source_fmax_n=4.0)
     img = f.image(g, GOAL, (src,))
     assert img.u.shape == (g.ny, g.nx)
     c = g.occupied_centers
@@ -172,8 +172,8 @@ def test_image_matches_point_samples():
 
 
 def test_params_validated():
-    with pytest.raises(ValueError, match="rho_min"):
-        FieldParams(rho_min=2.0)
+    with pytest.raises(ValueError, match="rho_min_m"):
+        FieldParams(rho_min_m=2.0)
     with pytest.raises(ValueError, match="kr"):
         FieldParams(kr=-1.0)
 
@@ -184,7 +184,7 @@ def test_subsampled_image_pixels_are_exact_samples():
     g.mark_points(rng.uniform(3.0, 20.0, size=(40, 2)))
     src = VirtualSource(ident=0, position=(6.0, 7.0), spawn_point=(6.0, 6.0), radius_m=1.0, gain=4.0,
                         influence_m=2.5, born_step=0)
-    f = field(source_fmax=4.0)
+    f = field(source_fmax_n=4.0)
     img = f.image(g, GOAL, (src,), max_side=128)
     assert img.u.shape == (100, 125)
     assert img.cell_m == pytest.approx(0.2)

@@ -149,10 +149,10 @@ def test_policy_takes_the_world_table_and_its_own_params(world_of):
     w = dataclasses.replace(world_of("paper_wall_gap"), controller=(("sigma_deg", 45.0),))
     env = NavEnv(w)
     env.reset(seed=4)
-    policy = ControllerPolicy("ebapf", params={"R": "0.6"})
+    policy = ControllerPolicy("ebapf", params={"source_offset_m": "0.6"})
     policy.reset(env)
-    assert policy.controller.params.sigma_deg == 45.0 and policy.controller.params.R == 0.6
-    expected = run_episode(w, "ebapf", seed=4, params={"R": "0.6"}, max_steps=600)
+    assert policy.controller.params.sigma_deg == 45.0 and policy.controller.params.source_offset_m == 0.6
+    expected = run_episode(w, "ebapf", seed=4, params={"source_offset_m": "0.6"}, max_steps=600)
     env = NavEnv(w, max_steps=600)
     rollout(env, policy, seed=4)
     assert np.array_equal(env.episode.result().trajectory, expected.trajectory)
@@ -219,8 +219,8 @@ def test_truncated_at_the_step_budget():
 
 
 def test_sim_params_apply(world_of):
-    env = NavEnv("paper_collinear", params={"dt": "0.1", "max_steps": 7})
-    assert env.episode.sim_params.dt == 0.1 and env.episode.sim_params.max_steps == 7
+    env = NavEnv("paper_collinear", params={"dt_s": "0.1", "max_steps": 7})
+    assert env.episode.sim_params.dt_s == 0.1 and env.episode.sim_params.max_steps == 7
     assert env.metadata["render_fps"] == pytest.approx(10.0)
     w = dataclasses.replace(world_of("paper_collinear"), controller=(("substeps", 4), ("sigma_deg", 10.0)))
     assert NavEnv(w).episode.sim_params.substeps == 4  # the world's table; its controller keys are the policy's
@@ -398,9 +398,9 @@ def test_world_lookup(tmp_path, monkeypatch, world_of):
 
 @pytest.mark.parametrize(("kwargs", "error", "message"), [
     ({"params": {"sigma_deg": 10}}, ParamError, "sigma_deg: not a simulation parameter"),
-    ({"params": {"dtt": 0.1}}, ParamError, "did you mean 'dt'"),
-    ({"params": {"dt": "-1"}}, ParamError, "dt"),
-    ({"params": {"dt": 0.5}}, ParamError, "dt/substeps too large"),
+    ({"params": {"dtt": 0.1}}, ParamError, "did you mean 'dt_s'"),
+    ({"params": {"dt_s": "-1"}}, ParamError, "dt_s"),
+    ({"params": {"dt_s": 0.5}}, ParamError, "dt_s/substeps too large"),
     ({"max_steps": 0}, ParamError, "max_steps: must be an integer >= 1"),
     ({"render_mode": "human"}, ValueError, "render_mode: 'human' is not supported"),
     ({"reward": {"goal_bonuss": 1.0}}, ParamError, "did you mean 'goal_bonus'"),
@@ -422,7 +422,9 @@ def test_bad_actions_and_options():
         env.reset(options={"start": [1, 1]})
     with pytest.raises(ParamError, match="unknown controller 'ebap'"):
         ControllerPolicy("ebap")
-    with pytest.raises(ParamError, match="dt: a simulation parameter"):
+    with pytest.raises(ParamError, match="dt_s: a simulation parameter"):
+        ControllerPolicy("ebapf", params={"dt_s": 0.1})
+    with pytest.raises(ParamError, match="dt: a simulation parameter"):  # its alias too
         ControllerPolicy("ebapf", params={"dt": 0.1})
     env.close()
     env.close()

@@ -117,11 +117,11 @@ def test_clearance_is_capped_at_max_distance():
 
 def test_the_step_guard_refuses_a_substep_longer_than_the_radius():
     w = box_world(start=(5.0, 5.0))  # radius 0.25 m, max speed 1 m/s
-    with pytest.raises(ValueError, match="dt/substeps too large"):
+    with pytest.raises(ValueError, match="dt_s/substeps too large"):
         Simulation(w, dt=0.5, substeps=1)
-    with pytest.raises(ValueError, match="dt/substeps too large"):
+    with pytest.raises(ValueError, match="dt_s/substeps too large"):
         Simulation(w, dt=0.5, substeps=2)  # exactly one radius per substep is already too far
     Simulation(w, dt=0.5, substeps=3)  # 0.167 m per substep
     Simulation.check_step(w, dt=0.05, substeps=2)
-    with pytest.raises(ValueError, match="dt/substeps too large"):
+    with pytest.raises(ValueError, match="dt_s/substeps too large"):
         Simulation.check_step(w, dt=0.25, substeps=1)

@@ -150,7 +150,7 @@ def test_events_and_properties_are_recorded(wall_gap):
     import ebapf_sim
 
     assert run["version"] == ebapf_sim.__version__
-    assert data.properties["params"]["R"] == 1.0
+    assert data.properties["params"]["source_offset_m"] == 1.0
     assert data.properties["result"]["steps"] == result.steps
     assert data.properties["result"]["outcome"] == "reached_goal"
 

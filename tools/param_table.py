@@ -4,7 +4,8 @@
 
 Meanings come from the ``Attributes:`` sections of the parameter dataclasses' docstrings (a
 subclass inherits its parent's entries), so the README cannot drift from the code silently:
-``tests/test_docs.py`` checks that every parameter is in the README.
+``tests/test_docs.py`` checks that every parameter is in the README. A parameter with an accepted
+alias (:data:`ebapf_sim.controllers.PARAM_ALIASES`, e.g. the paper's ``R``) says so in its meaning.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
-from ebapf_sim.controllers import controller_class, controller_names
+from ebapf_sim.controllers import PARAM_ALIASES, controller_class, controller_names
 from ebapf_sim.episode import SimParams
 
 
@@ -39,11 +40,14 @@ def meanings(cls: type) -> dict[str, str]:
 def table(cls: type, names: list[str] | None = None) -> str:
     inst = cls()
     mean = meanings(cls)
+    alias = {name: a for a, name in PARAM_ALIASES.items()}
     rows = ["| parameter | default | meaning |", "|---|---|---|"]
     for f in dataclasses.fields(cls):
         if names is not None and f.name not in names:
             continue
         text = mean.get(f.name, "").replace("|", "/").replace("``", "`")
+        if f.name in alias:
+            text += f" Alias: `{alias[f.name]}`."
         rows.append(f"| `{f.name}` | `{getattr(inst, f.name)!r}` | {text} |")
     return "\n".join(rows)
 

@@ -3,7 +3,8 @@
 Overrides (``--set`` and ``--grid`` keys) apply to every controller that has the parameter (and to
 all of them for the simulation keys of :class:`~ebapf_sim.params.SimParams`); a key that no selected
 controller knows is an error. So a grid over an EB-APF-only parameter runs plain APF once, not once
-per grid value.
+per grid value. Keys may be aliases (``R`` for ``source_offset_m``:
+:data:`~ebapf_sim.controllers.registry.PARAM_ALIASES`); tasks and rows carry the canonical names.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ebapf_sim.controllers import ParamError, controller_class, param_names
+from ebapf_sim.controllers.registry import canonical_name, canonical_params, param_hint
 from ebapf_sim.episode import RESULT_FIELDS, SIM_KEYS, split_params
 from ebapf_sim.optimal import optimal_length
 from ebapf_sim.validate import did_you_mean
@@ -70,11 +72,13 @@ def param_sets(sets: Mapping[str, Any] | None, grid: Mapping[str, Sequence[Any]]
         One dict per grid point (a single ``dict(sets)`` without a grid).
 
     Raises:
-        BenchError: when a key is both set and swept, or a grid key has no values.
+        BenchError: when a key is both set and swept (under either of its names), or a grid key has
+            no values.
     """
     sets, grid = dict(sets or {}), dict(grid or {})
+    set_names = {canonical_name(k) for k in sets}
     for key, values in grid.items():
-        if key in sets:
+        if canonical_name(key) in set_names:
             raise BenchError(f"--grid {key}: also given with --set")
         if not values:
             raise BenchError(f"--grid {key}: needs at least one value")
@@ -82,7 +86,7 @@ def param_sets(sets: Mapping[str, Any] | None, grid: Mapping[str, Sequence[Any]]
 
 
 def controller_keys(controller: str) -> frozenset[str]:
-    """Parameter names an override may set for ``controller`` (its own and the simulation's)."""
+    """Canonical parameter names an override may set for ``controller`` (its own and the simulation's)."""
     return frozenset(SIM_KEYS) | frozenset(param_names(controller_class(controller).Params))
 
 
@@ -90,9 +94,9 @@ def check_keys(controllers: Sequence[str], keys: Iterable[str]) -> None:
     """Raise :class:`ParamError` for a key that none of ``controllers`` (nor the simulation) knows."""
     known = frozenset().union(*(controller_keys(c) for c in controllers))
     for key in keys:
-        if key not in known:
+        if canonical_name(key) not in known:
             raise ParamError(f"{key}: unknown parameter for controllers {', '.join(controllers)}"
-                             f"{did_you_mean(key, sorted(known))}")
+                             f"{param_hint(key, sorted(known))}")
 
 
 def params_json(overrides: Mapping[str, Any]) -> str:
@@ -104,12 +108,13 @@ def canonical_overrides(controller: str, overrides: Mapping[str, Any], world: Wo
                         ) -> tuple[tuple[str, Any], ...]:
     """The overrides that apply to ``controller``, validated and typed, as sorted ``(key, value)`` pairs.
 
-    ``kr=2`` and ``kr=2.0`` give the same pairs, hence the same row identity.
+    ``kr=2`` and ``kr=2.0`` give the same pairs, hence the same row identity, and so do ``R=1`` and
+    ``source_offset_m=1``: the keys are canonical names.
 
     Raises:
-        ParamError: on a bad value.
+        ParamError: on a bad value, or an alias given with its canonical name.
     """
-    mine = {k: v for k, v in overrides.items() if k in controller_keys(controller)}
+    mine = {k: v for k, v in canonical_params(overrides).items() if k in controller_keys(controller)}
     sim, ctrl = split_params(controller, mine, world)
     return tuple(sorted((k, getattr(sim if k in SIM_KEYS else ctrl, k)) for k in mine))
 

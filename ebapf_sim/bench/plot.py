@@ -71,5 +71,5 @@ def plot_summary(summaries: Sequence[GroupSummary], path: Path) -> None:
 
 
 def series_label(s: GroupSummary) -> str:
-    """A summary's controller, with its parameter set when it has one: ``"ebapf {"R":0.8}"``."""
+    """A summary's controller, with its parameter set when it has one: ``"ebapf {"source_offset_m":0.8}"``."""
     return s.controller if s.params == "{}" else f"{s.controller} {s.params}"

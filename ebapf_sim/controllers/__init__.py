@@ -11,6 +11,7 @@ from ebapf_sim.controllers.ebapf import EbapfController, EbapfParams
 # the baselines after the paper's two controllers: registration order is import order
 from ebapf_sim.controllers.baselines import RandomWalkController, VirtualTargetController
 from ebapf_sim.controllers.registry import (
+    PARAM_ALIASES,
     ParamError,
     controller_class,
     controller_names,
@@ -20,9 +21,9 @@ from ebapf_sim.controllers.registry import (
     register,
 )
 
-__all__ = ["ApfController", "ApfParams", "EbapfController", "EbapfParams", "ParamError", "RandomWalkController",
-           "VirtualTargetController", "controller_class", "controller_names", "make_controller", "make_params",
-           "param_names", "register"]
+__all__ = ["PARAM_ALIASES", "ApfController", "ApfParams", "EbapfController", "EbapfParams", "ParamError",
+           "RandomWalkController", "VirtualTargetController", "controller_class", "controller_names", "make_controller",
+           "make_params", "param_names", "register"]
 
 from ebapf_sim.controllers.ebapf_plus import EbapfPlusController  # noqa: E402
 

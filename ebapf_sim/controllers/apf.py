@@ -19,12 +19,12 @@ from ebapf_sim.validate import require_positive
 class ApfParams(FieldParams):
     """Parameters of classical APF (every one settable with ``--set NAME=VALUE``).
 
-    The potential field's own (``ka``, ``q``, ``d_max``, ``kr``, ``rho0``, ``rho_min``: see
+    The potential field's own (``ka``, ``q_n``, ``d_max_m``, ``kr``, ``rho0_m``, ``rho_min_m``: see
     :class:`~ebapf_sim.field.FieldParams`), then:
 
     Attributes:
-        v: cruise speed the robot tracks along ``-grad U`` (m/s).
-        f_sat: field magnitude at which the tracked speed reaches ``v`` (N); weaker fields move
+        v_mps: cruise speed the robot tracks along ``-grad U`` (m/s).
+        f_sat_n: field magnitude at which the tracked speed reaches ``v_mps`` (N); weaker fields move
             the robot proportionally slower, so it settles smoothly at an equilibrium.
         kv: velocity-tracking gain (1/s): force = mass * kv * (v_desired - v).
         eq_window_s: progress window of the equilibrium detector (s).
@@ -32,8 +32,8 @@ class ApfParams(FieldParams):
         max_equilibria: give up after this many detected equilibria (0: never).
     """
 
-    v: float = 0.8
-    f_sat: float = 1.0
+    v_mps: float = 0.8
+    f_sat_n: float = 1.0
     kv: float = 8.0
     eq_window_s: float = 2.0
     eq_progress_m: float = 0.15
@@ -41,7 +41,7 @@ class ApfParams(FieldParams):
 
     def __post_init__(self) -> None:
         FieldParams.__post_init__(self)
-        require_positive(self, ("v", "f_sat", "kv", "eq_window_s", "eq_progress_m"))
+        require_positive(self, ("v_mps", "f_sat_n", "kv", "eq_window_s", "eq_progress_m"))
         if self.max_equilibria < 0:
             raise ValueError("max_equilibria: must be >= 0")
 
@@ -116,11 +116,11 @@ class ApfController:
                                  self.active_sources())
 
     def track(self, obs: Observation, f: np.ndarray) -> np.ndarray:
-        """Force that makes the body track speed ``v * min(1, |F|/f_sat)`` along ``F``."""
+        """Force that makes the body track speed ``v_mps * min(1, |F|/f_sat_n)`` along ``F``."""
         p = self.params
         fx, fy = float(f[0]), float(f[1])
         n = math.hypot(fx, fy)
-        scale = p.v / max(n, p.f_sat)
+        scale = p.v_mps / max(n, p.f_sat_n)
         k = self.task.robot_mass_kg * p.kv
         return np.array([k * (fx * scale - obs.velocity[0]), k * (fy * scale - obs.velocity[1])])
 

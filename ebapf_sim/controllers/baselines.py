@@ -44,19 +44,19 @@ class RandomWalkParams(ApfParams):
     Attributes:
         walk_s: duration of one random walk (s).
         walk_turn_s: the walk's direction is redrawn this often (s).
-        walk_force: magnitude of the virtual force along the walk direction (N); at ``f_sat`` or
-            above the robot walks at the cruise speed ``v``.
+        walk_force_n: magnitude of the virtual force along the walk direction (N); at ``f_sat_n`` or
+            above the robot walks at the cruise speed ``v_mps``.
         max_equilibria: 0, never give up (the episode ends at the goal or at ``max_steps``).
     """
 
     walk_s: float = 3.0
     walk_turn_s: float = 1.0
-    walk_force: float = 1.0
+    walk_force_n: float = 1.0
     max_equilibria: int = 0
 
     def __post_init__(self) -> None:
         ApfParams.__post_init__(self)
-        require_positive(self, ("walk_s", "walk_turn_s", "walk_force"))
+        require_positive(self, ("walk_s", "walk_turn_s", "walk_force_n"))
 
 
 @register("random_walk")
@@ -102,7 +102,7 @@ class RandomWalkController(ApfController):
         s = super().sample(obs)
         if not self.walking:
             return s
-        return dataclasses.replace(s, f_att=np.zeros(2), f_src=self._direction * self.params.walk_force)
+        return dataclasses.replace(s, f_att=np.zeros(2), f_src=self._direction * self.params.walk_force_n)
 
     def _turn(self, step: int) -> float:
         """Draw a new walk direction (uniform angle); return the angle (rad)."""

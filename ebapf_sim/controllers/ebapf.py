@@ -27,28 +27,29 @@ class EbapfParams(ApfParams):
     """EB-APF parameters: classical APF's, plus the virtual source's.
 
     Attributes:
-        R: distance from the robot at which a source is placed (m).
+        source_offset_m: distance from the robot at which a source is placed (m); the paper's R.
         sigma_deg: standard deviation of the source angle around point A (degrees).
         source_kr: Khatib gain of a source (N·m).
-        source_rho0: influence range of a source, as clearance from it (m); must exceed ``R``
-            plus the robot radius so that the source still reaches the robot after it has moved.
-        source_fmax: cap on one source's force (N); keeps obstacle repulsion dominant near contact.
+        source_rho0_m: influence range of a source, as clearance from it (m); must exceed
+            ``source_offset_m`` plus the robot radius so that the source still reaches the robot
+            after it has moved.
+        source_fmax_n: cap on one source's force (N); keeps obstacle repulsion dominant near contact.
         vanish: when a source disappears: ``spawn`` | ``influence`` | ``literal`` (see
             :mod:`ebapf_sim.controllers.sources`).
         max_equilibria: 0, never give up (the episode ends at the goal or at ``max_steps``).
     """
 
-    R: float = 1.0
+    source_offset_m: float = 1.0
     sigma_deg: float = 30.0
     source_kr: float = 5.0
-    source_rho0: float = 2.5
-    source_fmax: float = 5.0
+    source_rho0_m: float = 2.5
+    source_fmax_n: float = 5.0
     vanish: str = "spawn"
     max_equilibria: int = 0
 
     def __post_init__(self) -> None:
         ApfParams.__post_init__(self)
-        require_positive(self, ("R", "source_kr", "source_rho0", "source_fmax"))
+        require_positive(self, ("source_offset_m", "source_kr", "source_rho0_m", "source_fmax_n"))
         require_nonnegative(self, ("sigma_deg",))
         if self.vanish not in VANISH_RULES:
             raise ValueError(f"vanish: must be one of {', '.join(VANISH_RULES)} (got {self.vanish!r})")
@@ -65,15 +66,15 @@ class EbapfController(ApfController):
     def reset(self, *, rng: np.random.Generator, task: TaskInfo) -> None:
         super().reset(rng=rng, task=task)
         p = self.params
-        if p.source_rho0 <= p.R + task.robot_radius_m:
-            raise ValueError(f"source_rho0: must exceed R + robot radius = {p.R + task.robot_radius_m:g} m "
-                             "or the source cannot reach the robot")
+        if p.source_rho0_m <= p.source_offset_m + task.robot_radius_m:
+            raise ValueError(f"source_rho0_m: must exceed source_offset_m + robot radius = "
+                             f"{p.source_offset_m + task.robot_radius_m:g} m or the source cannot reach the robot")
         self.sources: list[VirtualSource] = []
         self._next_id = 0
 
     def _make_field(self, task: TaskInfo) -> PotentialField:
         return PotentialField(self.params, robot_radius_m=task.robot_radius_m,
-                              source_fmax=self.params.source_fmax)
+                              source_fmax_n=self.params.source_fmax_n)
 
     def active_sources(self) -> tuple[VirtualSource, ...]:
         return tuple(self.sources)
@@ -109,14 +110,14 @@ class EbapfController(ApfController):
         return math.atan2(-float(sample.f_att[1]), -float(sample.f_att[0]))
 
     def make_source(self, obs: Observation, sample: FieldSample) -> VirtualSource:
-        """A new source at distance ``R`` from the robot, its angle drawn around point A."""
+        """A new source ``source_offset_m`` (the paper's R) from the robot, its angle drawn around point A."""
         p = self.params
-        R = p.R
+        R = p.source_offset_m
         theta = draw_source_angle(self.rng, self.point_a(obs, sample), p.sigma_deg)
         x, y = xy(obs.position)
         src = VirtualSource(ident=self._next_id, position=(x + R * math.cos(theta), y + R * math.sin(theta)),
                             spawn_point=(x, y), radius_m=R, gain=p.source_kr,
-                            influence_m=p.source_rho0, born_step=obs.step, angle_deg=math.degrees(theta))
+                            influence_m=p.source_rho0_m, born_step=obs.step, angle_deg=math.degrees(theta))
         self._next_id += 1
         self.sources_injected += 1
         return src

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+import difflib
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar, overload
 
 from ebapf_sim.validate import did_you_mean
@@ -13,8 +14,58 @@ _REGISTRY: dict[str, type] = {}
 C = TypeVar("C", bound=type)
 
 
+PARAM_ALIASES: dict[str, str] = {
+    "dt": "dt_s", "cell": "cell_m",
+    "q": "q_n", "d_max": "d_max_m", "rho0": "rho0_m", "rho_min": "rho_min_m",
+    "v": "v_mps", "f_sat": "f_sat_n",
+    "R": "source_offset_m", "source_rho0": "source_rho0_m", "source_fmax": "source_fmax_n",
+    "walk_force": "walk_force_n",
+}
+"""Accepted alias -> canonical parameter name (the paper's letters and the names without a unit).
+
+Wherever a user gives parameters (``--set``, ``--grid``, a world's ``[controller]`` table,
+``Episode(params=...)``, the gym env and policy) an alias stands for its canonical name; what the
+program prints or records uses the canonical names only.
+"""
+
+
 class ParamError(ValueError):
     """A bad controller name, parameter name or value. ``str()`` is one line for the user."""
+
+
+def canonical_name(key: str) -> str:
+    """The canonical parameter name for ``key`` (``key`` itself unless it is an alias)."""
+    return PARAM_ALIASES.get(key, key)
+
+
+def canonical_params(overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``overrides`` with every alias replaced by its canonical name, in the given order.
+
+    Raises :class:`ParamError` naming both when an alias and its canonical name (or two aliases of
+    one name) are both given.
+    """
+    out: dict[str, Any] = {}
+    given: dict[str, str] = {}
+    for key, value in (overrides or {}).items():
+        name = canonical_name(key)
+        if name in given:
+            raise ParamError(f"{given[name]}, {key}: both set {name}; give one of them")
+        given[name] = key
+        out[name] = value
+    return out
+
+
+def param_hint(key: str, names: Iterable[str]) -> str:
+    """A "did you mean" hint for an unknown parameter ``key`` among the canonical ``names``.
+
+    Their aliases count as choices too; the hint names the canonical parameter:
+    ``param_hint("rh0", ["rho0_m"]) == " (did you mean 'rho0_m'?)"``.
+    """
+    names = list(names)
+    have = set(names)
+    choices = names + [alias for alias, name in PARAM_ALIASES.items() if name in have]
+    close = difflib.get_close_matches(key, choices, n=1)  # as validate.did_you_mean, which it words alike
+    return f" (did you mean {canonical_name(close[0])!r}?)" if close else ""
 
 
 @overload
@@ -87,14 +138,19 @@ def _coerce(field: dataclasses.Field, raw: Any, cname: str) -> Any:
 
 
 def make_params(name: str, overrides: Mapping[str, Any] | None = None):
-    """The named controller's parameters with ``overrides`` (strings or values) applied and validated."""
+    """The named controller's parameters with ``overrides`` (strings or values) applied and validated.
+
+    Keys are canonical names or their :data:`PARAM_ALIASES`.
+    """
     cls = controller_class(name)
     flds = {f.name: f for f in dataclasses.fields(cls.Params)}
+    given = list(overrides or {})
     kwargs = {}
-    for key, raw in (overrides or {}).items():
-        if key not in flds:
-            raise ParamError(f"{key}: unknown parameter for controller {name!r}{did_you_mean(key, flds)}")
-        kwargs[key] = _coerce(flds[key], raw, name)
+    for key, (canon, raw) in zip(given, canonical_params(overrides).items(), strict=True):
+        if canon not in flds:
+            raise ParamError(f"{key}: unknown parameter for controller {name!r}"
+                             f"{param_hint(key, flds)}")
+        kwargs[canon] = _coerce(flds[canon], raw, name)
     try:
         return cls.Params(**kwargs)
     except ValueError as exc:

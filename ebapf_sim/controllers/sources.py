@@ -1,6 +1,6 @@
 """The EB-APF proximal repulsive source model: where a source appears and when it vanishes.
 
-Angle model (paper, section 3.1.3): point A lies on the circle of radius ``R`` around the robot,
+Angle model (paper, section 3.1.3): point A lies on the circle of radius ``R`` (``source_offset_m``) around the robot,
 on the line from the nearest known obstacle through the robot, on the far side of the obstacle.
 The source's angle is drawn from a Gaussian centred on A's angle with standard deviation
 ``sigma_deg``, wrapped to [-180°, 180°), and the source is placed at distance ``R``.

@@ -19,7 +19,7 @@ Importing this module registers the environment::
 
 Keyword arguments (:class:`NavEnv`): ``world`` (a name looked up in ``./worlds``, ``$EBAPF_WORLDS``, the
 checkout's ``worlds/``; a path to a world file or a grid map; or a ``WorldSpec``; default
-``paper_wall_gap``), ``params`` (simulation overrides ``dt``, ``substeps``, ``cell``, ``max_steps`` as
+``paper_wall_gap``), ``params`` (simulation overrides ``dt_s``, ``substeps``, ``cell_m``, ``max_steps`` as
 for ``--set``), ``max_steps``, ``render_mode`` (``None`` or ``"rgb_array"``), ``reward``
 (:class:`RewardWeights`).
 

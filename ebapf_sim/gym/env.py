@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import ParamError
+from ebapf_sim.controllers.registry import canonical_name, canonical_params, param_hint
 from ebapf_sim.episode import Episode
 from ebapf_sim.gym.raster import Raster
 from ebapf_sim.params import SIM_KEYS
@@ -105,7 +106,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         world: a world name (``paper_wall_gap``, looked up by :func:`ebapf_sim.catalog.find_world`), a path
             to a world file or a grid map (imported with its defaults: :func:`ebapf_sim.world.open_world`),
             or a :class:`WorldSpec` (e.g. from :func:`ebapf_sim.world.import_map` with options).
-        params: simulation overrides (``dt``, ``substeps``, ``cell``, ``max_steps``; strings or values, as
+        params: simulation overrides (``dt_s``, ``substeps``, ``cell_m``, ``max_steps``; strings or values, as
             ``--set``), on top of the world's ``[controller]`` table. Controller parameters belong to the
             policy (``ControllerPolicy(name, params=...)``).
         max_steps: the step budget (``truncated`` when it runs out); default: the automatic budget.
@@ -133,15 +134,15 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.world = resolve_world(world)
         self.reward_weights = _reward_weights(reward)
         for key in params or {}:
-            if key not in SIM_KEYS:
-                raise ParamError(f"{key}: not a simulation parameter{did_you_mean(key, SIM_KEYS)} (the env takes "
+            if canonical_name(key) not in SIM_KEYS:
+                raise ParamError(f"{key}: not a simulation parameter{param_hint(key, SIM_KEYS)} (the env takes "
                                  f"{', '.join(SIM_KEYS)}; controller parameters go to the policy)")
-        overrides = {k: v for k, v in self.world.controller if k in SIM_KEYS}
-        overrides.update(params or {})
+        overrides = canonical_params({k: v for k, v in self.world.controller if canonical_name(k) in SIM_KEYS})
+        overrides.update(canonical_params(params))
         self._slot = _CallerSlot()
         self.episode = Episode(self.world, self._slot, params=overrides, max_steps=max_steps)
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": 1.0 / self.episode.sim_params.dt}
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.episode.sim_params.dt_s}
         sensor, robot = self.world.sensor, self.world.robot
         reach = math.hypot(self.world.width, self.world.height)
         self.observation_space = spaces.Dict({

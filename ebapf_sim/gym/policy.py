@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class
+from ebapf_sim.controllers.registry import canonical_name
 from ebapf_sim.gym.env import NavEnv
 from ebapf_sim.params import SIM_KEYS, split_params
 from ebapf_sim.types import Controller, ControlTrace
@@ -43,7 +44,7 @@ class ControllerPolicy:
         self._cls = controller_class(controller)
         self.params = dict(params or {})
         for key in self.params:
-            if key in SIM_KEYS:
+            if canonical_name(key) in SIM_KEYS:
                 raise ParamError(f"{key}: a simulation parameter: give it to the env (params=...)")
         self.controller: Controller | None = None
         self.gave_up = False

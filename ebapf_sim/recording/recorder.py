@@ -201,8 +201,8 @@ class RerunRecorder:
         controller = str(meta.get("controller", "?"))
         seed = meta.get("seed", 0)
         params = dict(meta.get("params", {}))
-        self._dt = params.get("dt")
-        self._cell = params.get("cell")
+        self._dt = params.get("dt_s")
+        self._cell = params.get("cell_m")
         if self.recording_id is None:
             self.recording_id = default_recording_id(world.name, controller, seed)
         if self._owns_stream:

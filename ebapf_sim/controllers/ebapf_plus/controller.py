@@ -4,17 +4,17 @@ The field (``r`` the robot radius, ``D`` the navigation function of
 :mod:`~ebapf_sim.controllers.ebapf_plus.navigation`):
 
 * attraction: the paper's capped quadratic applied to ``D`` instead of the straight-line distance,
-  ``U_att = ka D^2 / 2`` for ``D <= d_max``, then ``ka d_max^2 / 2 + q (D - d_max)``; its force
-  ``-U_att'(D) grad D / |grad D|`` (the paper's magnitude, ``ka D`` capped at ``q``, along the
+  ``U_att = ka D^2 / 2`` for ``D <= d_max_m``, then ``ka d_max_m^2 / 2 + q_n (D - d_max_m)``; its force
+  ``-U_att'(D) grad D / |grad D|`` (the paper's magnitude, ``ka D`` capped at ``q_n``, along the
   steepest descent of ``D``; the exact gradient wherever no clearance cost applies, where
   ``|grad D| = 1``) drives the robot along the cheapest known way to the goal (unknown space
-  counted free), which has no local minimum on what is known. Capping it at ``q`` is what lets the
+  counted free), which has no local minimum on what is known. Capping it at ``q_n`` is what lets the
   repulsion below hold the robot off a wall that the plan leads into (a gap narrower than the
   robot, tried because there is no other known way);
 * repulsion: Khatib's law with a range of twice the stopping distance ``d_stop = v dt + v^2 m /
   (2 F_max)`` (one control period at cruise speed, then full braking: 0.072 m for the default
   robot) and the gain at which, at ``d_stop``, it equals the largest push the other terms can give,
-  the full pull plus a capped source (``kr = (q + source_fmax) (2 d_stop)^3 / 4``), the clearance
+  the full pull plus a capped source (``kr = (q_n + source_fmax_n) (2 d_stop)^3 / 4``), the clearance
   measured as if the robot were half a map cell larger (a known cell's centre may lie that far
   behind the wall's surface): a safety layer that turns the robot round before it touches, and
   leaves the middle of a passage the robot fits in (a 1 m door for a 0.5 m robot: 0.25 m on each
@@ -49,9 +49,9 @@ from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import Command, ControlTrace, Event, FieldImage, Observation, TaskInfo, Viz
 
 
-def stopping_distance(v: float, task: TaskInfo) -> float:
-    """How far the robot runs at cruise speed ``v`` before it can stop: one control period, then full braking."""
-    return v * task.dt_s + v * v * task.robot_mass_kg / (2.0 * task.max_force_n)
+def stopping_distance(v_mps: float, task: TaskInfo) -> float:
+    """How far the robot runs at cruise speed ``v_mps`` before it can stop: one control period, then full braking."""
+    return v_mps * task.dt_s + v_mps * v_mps * task.robot_mass_kg / (2.0 * task.max_force_n)
 
 
 class EbapfPlusController(EbapfController):
@@ -84,12 +84,13 @@ class EbapfPlusController(EbapfController):
         """The repulsion (and sources): range twice the stopping distance, clearance measured from a disc
         of radius ``r + s / 2`` (a known cell's centre may lie half a map cell ``s`` behind its wall)."""
         p = self.params
-        rho0 = 2.0 * stopping_distance(p.v, task)
-        if p.rho_min >= rho0:
-            raise ValueError(f"rho_min: must be < twice the stopping distance = {rho0:g} m (the repulsion's range)")
-        kr = (p.q + p.source_fmax) * rho0 ** 3 / 4.0  # equals the largest virtual push at rho0 / 2
-        fp = FieldParams(ka=p.ka, q=p.q, d_max=p.d_max, kr=kr, rho0=rho0, rho_min=p.rho_min)
-        return PotentialField(fp, robot_radius_m=task.robot_radius_m + 0.5 * map_cell_m, source_fmax=p.source_fmax)
+        rho0 = 2.0 * stopping_distance(p.v_mps, task)
+        if p.rho_min_m >= rho0:
+            raise ValueError(f"rho_min_m: must be < twice the stopping distance = {rho0:g} m (the repulsion's range)")
+        kr = (p.q_n + p.source_fmax_n) * rho0 ** 3 / 4.0  # equals the largest virtual push at rho0 / 2
+        fp = FieldParams(ka=p.ka, q_n=p.q_n, d_max_m=p.d_max_m, kr=kr, rho0_m=rho0, rho_min_m=p.rho_min_m)
+        return PotentialField(fp, robot_radius_m=task.robot_radius_m + 0.5 * map_cell_m,
+                              source_fmax_n=p.source_fmax_n)
 
     # -- hooks ----------------------------------------------------------------------------------
     def before_sample(self, obs: Observation, events: list[Event]) -> bool:
@@ -128,7 +129,7 @@ class EbapfPlusController(EbapfController):
     def attraction(self, d: float) -> tuple[float, float]:
         """``(U_att, dU_att/dD)`` of the paper's capped quadratic at navigation distance ``d``."""
         p = self.params
-        return capped_quadratic(d, p.ka, p.d_max, p.q)
+        return capped_quadratic(d, p.ka, p.d_max_m, p.q_n)
 
     def sample(self, obs: Observation) -> FieldSample:
         base = super().sample(obs)
@@ -169,9 +170,9 @@ class EbapfPlusController(EbapfController):
         ys = full.y0 + (np.arange(ny) + 0.5) * full.cell_m
         D = self.nav.values_at(xs, ys)
         p = self.params
-        u_att = capped_quadratic_array(D, p.ka, p.d_max, p.q)[0]
+        u_att = capped_quadratic_array(D, p.ka, p.d_max_m, p.q_n)[0]
         gy_, gx_ = np.gradient(D, full.cell_m) if min(ny, nx) > 1 else (np.zeros_like(D),) * 2
-        k = capped_quadratic_array(D, p.ka, p.d_max, p.q)[1] / np.maximum(np.hypot(gx_, gy_), 1e-12)
+        k = capped_quadratic_array(D, p.ka, p.d_max_m, p.q_n)[1] / np.maximum(np.hypot(gx_, gy_), 1e-12)
         u = u_att + rest_u
         fx = -k * gx_ + rest_fx
         fy = -k * gy_ + rest_fy
