@@ -6,8 +6,8 @@ Vectors are ``numpy`` arrays of shape ``(2,)`` in the world frame (m, m/s, N).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
