@@ -52,6 +52,10 @@ def table(cls: type, names: list[str] | None = None) -> str:
     return "\n".join(rows)
 
 
+def _names(controller: str) -> list[str]:
+    return [f.name for f in dataclasses.fields(controller_class(controller).Params)]
+
+
 def main() -> None:
     print("#### Simulation (every controller)\n")
     print(table(SimParams))
@@ -62,17 +66,17 @@ def main() -> None:
         if cls.Params in printed:
             print(f"\n#### `{name}`: the same parameters as `{printed[cls.Params]}`")
             continue
-        printed[cls.Params] = name
         fields = [f.name for f in dataclasses.fields(cls.Params)]
         base = [f for f in fields if f not in seen or name == "apf"]
         own = [f for f in fields if f in base or f == "max_equilibria"]
         print(f"\n#### `{name}` ({cls.__doc__.strip().splitlines()[0]})\n")
-        if name != "apf":
-            apf = [f.name for f in dataclasses.fields(controller_class("apf").Params)]
-            missing = [f for f in apf if f not in fields]
+        if name != "apf":  # described against the printed controller it shares the most parameters with
+            ref = max(printed.values(), key=lambda n: len(set(fields) & set(_names(n))))
+            missing = [f for f in _names(ref) if f not in fields]
             but = f" except {', '.join(f'`{f}`' for f in missing)}" if missing else ""
-            print(f"All of `apf`'s parameters{but}, with these added or changed:\n")
+            print(f"All of `{ref}`'s parameters{but}, with these added or changed:\n")
         print(table(cls.Params, own))
+        printed[cls.Params] = name
         seen |= set(fields)
 
 

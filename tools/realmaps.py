@@ -25,6 +25,7 @@ from pathlib import Path
 from ebapf_sim.bench import plan_tasks
 from ebapf_sim.bench.results import read_rows, run_sweep
 from ebapf_sim.bench.stats import path_ratio, wilson_interval
+from ebapf_sim.controllers import controller_names
 from ebapf_sim.world import MAP_SUFFIXES, WorldError, import_map
 
 
@@ -54,6 +55,8 @@ def table(rows: list[dict], by: str, markdown: bool) -> str:
         if r["controller"] not in controllers:
             controllers.append(r["controller"])
     names = sorted({g for g, _ in groups if g != "all"}) + ["all"]
+    registry = controller_names()
+    controllers.sort(key=lambda c: registry.index(c) if c in registry else len(registry))
     head = ["map" if by == "map" else "kind", "controller", "reached", "95 % CI", "path/opt", "contact eps",
             "steps", "µs/step"]
     lines = []
