@@ -1,6 +1,6 @@
 """Print the parameter tables of the README from the code (names, defaults, docstring meanings).
 
-    python tools/param_table.py > /tmp/params.md
+    python tools/param_table.py > params.md
 
 Meanings come from the ``Attributes:`` sections of the parameter dataclasses' docstrings (a
 subclass inherits its parent's entries), so the README cannot drift from the code silently:
