@@ -511,3 +511,27 @@ def test_end_with_only_the_final_events_gives_the_same_file(tmp_path, world_of, 
                            *(str(tmp_path / f"{c}.rrd") for c in ("RerunRecorder", "FinalEventsOnly"))],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stdout[-2000:]
+
+
+def test_steps_driven_by_an_outside_force_are_recorded(tmp_path):
+    """Episode.step(force): every step is in the file, the force is the total, the field components are zero."""
+    from ebapf_sim import Episode
+    from ebapf_sim.world import load_world
+
+    path = tmp_path / "outside.rrd"
+    ep = Episode(load_world(ROOT / "worlds" / "paper_collinear.toml"), "ebapf", recorder=RerunRecorder(path))
+    ep.reset()
+    for _ in range(40):
+        ep.step(np.array([0.6, 0.2]))
+    ep.close()
+    data = read_recording(path)
+    assert list(data.steps) == list(range(40))
+    np.testing.assert_allclose(data.positions, ep.result().trajectory[:40], atol=1e-5)
+    _, _, totals = read_component(path, "/robot/forces/total", "Arrows2D:vectors")
+    _, _, attractive = read_component(path, "/robot/forces/attractive", "Arrows2D:vectors")
+    direction = np.array([0.6, 0.2]) / np.hypot(0.6, 0.2)  # arrows are scaled for display: compare directions
+    assert len(totals) == 40
+    assert all(np.allclose((v := np.asarray(t, float).reshape(-1)[:2]) / np.hypot(*v), direction, atol=1e-5)
+               for t in totals)
+    assert all(np.allclose(np.asarray(a), 0.0) for a in attractive)
+    assert data.properties["result"]["outcome"] == "interrupted"
