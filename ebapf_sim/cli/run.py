@@ -104,7 +104,8 @@ def print_summary(d: dict[str, Any], recorded: Path | None = None) -> None:
         ratio = f" ({d['path_length_m'] / opt:.2f}× optimal {opt:.2f} m)" if d["reached_goal"] else \
             f" (optimal {opt:.2f} m)"
     budget = f" of {d['max_steps']}" if d.get("max_steps") else ""
-    out.print(f"  steps {d['steps']}{budget} ({d['sim_time_s']:.1f} s simulated) · path {d['path_length_m']:.2f} m{ratio}")
+    out.print(f"  steps {d['steps']}{budget} ({d['sim_time_s']:.1f} s simulated) · "
+              f"path {d['path_length_m']:.2f} m{ratio}")
     out.print(f"  contacts {d['collisions']} · min clearance {d['min_clearance_m']:.3f} m · "
               f"equilibria {d['equilibria']} · sources {d['sources_injected']} · wall {d['wall_time_s']:.2f} s")
     if recorded is not None:
