@@ -111,15 +111,21 @@ def main() -> int:
         print(exc, file=sys.stderr)
         return 2
     tasks = plan_tasks(worlds, args.controllers.split(","), range(args.seeds))
-    done = [0]
+    done = [0, len(tasks)]
+
+    def start(kept: int, to_run: int) -> None:
+        done[1] = to_run
+        if kept:
+            print(f"resuming: {kept} episodes kept, {to_run} to run", file=sys.stderr, flush=True)
 
     def tick(row: dict) -> None:
         done[0] += 1
-        print(f"[{done[0]}/{len(tasks)}] {row['world']} {row['controller']}: {row['outcome']} "
+        print(f"[{done[0]}/{done[1]}] {row['world']} {row['controller']}: {row['outcome']} "
               f"{row['steps']} steps", file=sys.stderr, flush=True)
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = run_sweep(tasks, args.out, resume=args.resume, force=args.force, workers=args.workers, on_row=tick)
+    rows = run_sweep(tasks, args.out, resume=args.resume, force=args.force, workers=args.workers, on_start=start,
+                     on_row=tick)
     print(table(rows, args.by, args.markdown))
     return 0
 
