@@ -371,8 +371,6 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
     return result
 
 
-def _params_of(ctrl: Any) -> dict[str, Any]:
-    p = getattr(ctrl, "params", None)
-    if p is not None and dataclasses.is_dataclass(p):
-        return dataclasses.asdict(p)
-    return {}
+def _params_of(ctrl: Controller) -> dict[str, Any]:
+    """The controller's parameters as a dict (empty when they are not a dataclass)."""
+    return dataclasses.asdict(ctrl.params) if dataclasses.is_dataclass(ctrl.params) else {}

@@ -167,9 +167,13 @@ class StepRecord:
 
 @runtime_checkable
 class Controller(Protocol):
-    """A controller turns observations into force commands. It never touches pymunk or rerun."""
+    """A controller turns observations into force commands. It never touches pymunk or rerun.
+
+    ``params`` is its parameter dataclass (recorded with the episode's result and recording).
+    """
 
     name: str
+    params: Any
 
     def reset(self, *, rng: np.random.Generator, task: TaskInfo) -> None: ...
 

@@ -76,6 +76,11 @@ class _CallerSlot:
     def name(self) -> str:
         return POLICY_NAME if self.attached is None else self.attached.name
 
+    @property
+    def params(self) -> object:
+        """The attached controller's parameters (``None``: no parameters of its own)."""
+        return None if self.attached is None else self.attached.params
+
     def reset(self, *, rng: np.random.Generator, task: TaskInfo) -> None:
         self.rng, self.task = rng, task
 
