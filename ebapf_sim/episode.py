@@ -145,7 +145,8 @@ class Episode:
         self.task = TaskInfo(goal=np.array(world.goal.position, dtype=float), goal_tolerance_m=world.goal.tolerance_m,
                              robot_radius_m=robot.radius_m, robot_mass_kg=robot.mass_kg,
                              max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
-                             dt_s=self.sim_params.dt_s, bounds=world.bounds)
+                             dt_s=self.sim_params.dt_s, bounds=world.bounds,
+                             sensor_range_m=world.sensor.range_m)
         self._sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m, fov_deg=world.sensor.fov_deg,
                                    noise_std_m=world.sensor.noise_std_m, edges=world.edges(), bounds=world.bounds)
         self._check()

@@ -66,6 +66,8 @@ class TaskInfo:
     max_force_n: float
     dt_s: float
     bounds: tuple[float, float, float, float]
+    sensor_range_m: float = 3.0
+    """The range sensor's reach (m): a beam that hits nothing reports this range."""
 
 
 @dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only

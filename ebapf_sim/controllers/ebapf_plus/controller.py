@@ -101,8 +101,8 @@ class EbapfPlusController(EbapfController):
             t = self.task
             self.field = self._make_field(t, obs.grid.cell_m)
             self.nav = NavigationFunction(bounds=t.bounds, goal=t.goal, robot_radius_m=t.robot_radius_m,
-                                          map_cell_m=obs.grid.cell_m, learn=self.LEARN)
-        self.nav.see_range(obs.scan.ranges)
+                                          map_cell_m=obs.grid.cell_m, sensor_range_m=t.sensor_range_m,
+                                          learn=self.LEARN)
         x, y = float(obs.position[0]), float(obs.position[1])
         if self._replan_now or self.nav.stale(x, y, obs.grid, obs.new_cells):
             self._replan(obs)

@@ -54,14 +54,14 @@ class NavigationFunction:
     """The geodesic distance ``D`` to the goal on the known map, in a window around the robot."""
 
     def __init__(self, *, bounds: tuple[float, float, float, float], goal: np.ndarray, robot_radius_m: float,
-                 map_cell_m: float, learn: bool = True):
+                 map_cell_m: float, sensor_range_m: float, learn: bool = True):
         self.r = float(robot_radius_m)
         self.map_cell = float(map_cell_m)
         self.grid = PlanGrid.over(bounds, max(PLAN_CELL_RADII * self.r, self.map_cell))
         self.goal = (float(goal[0]), float(goal[1]))
         self.heuristic = Heuristic(self.grid, self.goal)
         self.learn = learn
-        self.range_m = 0.0
+        self.range_m = float(sensor_range_m)
         self.half = 0  # window half-side in planning cells
         self.window: tuple[int, int, int, int] | None = None  # j0, j1, i0, i1
         self.centre: tuple[int, int] = (0, 0)
@@ -71,11 +71,6 @@ class NavigationFunction:
         self.replans = 0
 
     # -- when to search again ------------------------------------------------------------------
-    def see_range(self, ranges: np.ndarray) -> None:
-        """Learn the sensor's reach from a scan (the longest range yet)."""
-        if ranges.shape[0]:
-            self.range_m = max(self.range_m, float(ranges.max()))
-
     def stale(self, x: float, y: float, grid: OccupancyGrid, new_cells: int) -> str:
         """Why the plan must be searched again now ('' when it need not)."""
         if self.D is None:
