@@ -592,3 +592,18 @@ def test_optimal_path_sees_the_room():
 
     assert optimal_length(world_from_dict(walled(start=(3.0, 5.0), goal=(7.0, 5.0)))) == pytest.approx(4.0)
     assert optimal_length(world_from_dict(walled(start=(5.0, 5.0), goal=(0.5, 0.5)))) is None
+
+
+def test_free_bounds_frame_the_free_space():
+    """A wall region whose hole is the only free space (a ROS map's unknown border) frames the hole."""
+    from ebapf_sim.world import world_from_dict
+
+    open_world = world_from_dict({"name": "o", "bounds": [0, 0, 10, 10], "robot": {"start": [1, 1]},
+                                  "goal": {"position": [9, 9]},
+                                  "obstacles": [{"polygon": [[4, 4], [6, 4], [6, 6], [4, 6]]}]})
+    assert open_world.free_bounds() == (0.0, 0.0, 10.0, 10.0)
+    walled = world_from_dict({"name": "w", "bounds": [0, 0, 10, 10], "robot": {"start": [3, 3]},
+                              "goal": {"position": [6, 5]},
+                              "obstacles": [{"polygon": [[0, 0], [10, 0], [10, 10], [0, 10]],
+                                             "holes": [[[2, 2], [7, 2], [7, 6], [2, 6]]]}]})
+    assert walled.free_bounds() == (2.0, 2.0, 7.0, 6.0)

@@ -9,13 +9,15 @@ import rerun.blueprint as rrb
 from ebapf_sim.recording.style import METRIC_LABELS, METRICS, entity_path, join_path
 
 
-def build_blueprint(roots: Sequence[str], bounds: Sequence[float]) -> rrb.Blueprint:
+def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
+                    view: Sequence[float] | None = None) -> rrb.Blueprint:
     """The layout embedded in every file.
 
     A 2D world view (world, map, field image and gradient, robot, path, scan, forces, sources) of
-    every root overlaid, y up; a 3D view of each root's potential surface; the metrics; the event log.
+    every root overlaid, y up, framing ``view`` (default: the world's ``bounds``); a 3D view of each
+    root's potential surface over the bounds; the metrics; the event log.
     """
-    xmin, ymin, xmax, ymax = bounds
+    xmin, ymin, xmax, ymax = bounds if view is None else view
     m = 0.03 * max(xmax - xmin, ymax - ymin)
     trail = rrb.VisibleTimeRanges(timeline="step", start=rrb.TimeRangeBoundary.infinite(),
                                   end=rrb.TimeRangeBoundary.cursor_relative(seq=0))
@@ -28,6 +30,7 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float]) -> rrb.Bluepr
         name="World", origin="/", contents=contents, background=[25, 25, 25],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin - m, xmax + m], y_range=[-(ymax + m), -(ymin - m)]),
         overrides={entity_path(k, r): trail for r in roots for k in ("path", "occupancy")})
+    xmin, ymin, xmax, ymax = bounds
     cx, cy, span = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax), max(xmax - xmin, ymax - ymin)
     surfaces = [rrb.Spatial3DView(
         name=f"Potential surface {r}".strip(), origin=entity_path("surface", r), background=[25, 25, 25],

@@ -162,6 +162,8 @@ class RerunRecorder:
         self._dt = None
         self._goal = (0.0, 0.0)
         self._bounds: tuple[float, ...] | None = None
+        self._view: tuple[float, ...] | None = None
+        self._lw = 0.02  # line radius (m), set from the view at begin()
         self._viz_last: dict[tuple[str, str], Any] = {}
 
     # -- context manager ------------------------------------------------------------------------
@@ -180,6 +182,11 @@ class RerunRecorder:
     def bounds(self) -> tuple[float, ...] | None:
         """The recorded world's bounds (known after :meth:`begin`)."""
         return self._bounds
+
+    @property
+    def view_bounds(self) -> tuple[float, ...] | None:
+        """What the blueprint's world view frames: the free space's bounding box (known after :meth:`begin`)."""
+        return self._view
 
     # -- Recorder protocol ----------------------------------------------------------------------
     def wants_field(self, step: int, grid_changed: bool, sources_changed: bool) -> bool:
@@ -205,9 +212,10 @@ class RerunRecorder:
         self._cell = params.get("cell_m")
         if self.recording_id is None:
             self.recording_id = default_recording_id(world.name, controller, seed)
+        self._view = world.free_bounds()  # the view frames the free space (a ROS map's unknown border is not)
         if self._owns_stream:
             self._stream = _new_stream(self.recording_id)
-            bp = build_blueprint([self.root], world.bounds) if self._blueprint else None
+            bp = build_blueprint([self.root], world.bounds, self._view) if self._blueprint else None
             self._stream.save(self.path, default_blueprint=bp)
             self._stream.send_recording_name(f"{world.name} / {controller} / seed {seed}")
         self._begun = True
@@ -297,8 +305,9 @@ class RerunRecorder:
     def _log_static(self, world: Any) -> None:
         s, p = self._stream, self._p
         xmin, ymin, xmax, ymax = world.bounds
-        span = max(xmax - xmin, ymax - ymin)
-        lw = span / 1000.0  # line radius: 0.02 m (0.04 m wide) in a 20 m world
+        vx0, vy0, vx1, vy1 = self._view
+        span = max(vx1 - vx0, vy1 - vy0)  # what the view frames sets the line widths
+        lw = self._lw = span / 1000.0  # line radius: 0.02 m (0.04 m wide) in a 20 m world
         for top in FLIPPED:
             s.log(join_path(self.root, top), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
         s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
@@ -421,9 +430,9 @@ class RerunRecorder:
                 elif kind == "circles":
                     arr = np.asarray(value, float).reshape(-1, 3)
                     self._stream.log(path, rr.Ellipses2D(centers=arr[:, :2], half_sizes=np.repeat(arr[:, 2:3], 2, 1),
-                                                         line_radii=0.02, colors=[C_CONTROLLER], draw_order=33))
+                                                         line_radii=self._lw, colors=[C_CONTROLLER], draw_order=33))
                 elif kind == "points":
-                    self._stream.log(path, rr.Points2D(np.asarray(value, float).reshape(-1, 2), radii=0.1,
+                    self._stream.log(path, rr.Points2D(np.asarray(value, float).reshape(-1, 2), radii=5.0 * self._lw,
                                                        colors=[C_CONTROLLER], labels=[name], draw_order=34))
                 else:
                     self._stream.log(path, rr.TextDocument(str(value)))
@@ -517,9 +526,10 @@ class SharedRecording:
         try:
             for rec in self._recorders:
                 rec.close()
-            bounds = next((r.bounds for r in self._recorders if r.bounds is not None), None)
-            if self._blueprint and self._recorders and bounds is not None:
-                self._stream.send_blueprint(build_blueprint([r.root for r in self._recorders], bounds))
+            first = next((r for r in self._recorders if r.bounds is not None), None)
+            if self._blueprint and first is not None:
+                self._stream.send_blueprint(build_blueprint([r.root for r in self._recorders], first.bounds,
+                                                            first.view_bounds))
         finally:
             self._stream.disconnect()
 

@@ -141,6 +141,14 @@ class WorldSpec:
         """The obstacles as shapely polygons (holes as interiors), in file order."""
         return [o.polygon() for o in self.obstacles]
 
+    def free_bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the free space: the bounds, unless obstacles fill their edges
+        (a ROS map's unknown border, say)."""
+        free = shapely.box(*self.bounds)
+        if self.obstacles:
+            free = free.difference(shapely.union_all(self.obstacle_polygons()))
+        return self.bounds if free.is_empty else tuple(float(v) for v in free.bounds)
+
     def clearance(self, point: tuple[float, float] | np.ndarray) -> float:
         """Free distance between a robot disc centred at ``point`` and the nearest wall.
 
