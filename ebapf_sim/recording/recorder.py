@@ -138,7 +138,6 @@ class RerunRecorder:
         if self.root and not _ROOT_RE.fullmatch(self.root):
             raise ValueError(f"entity_root {entity_root!r}: use letters, digits, '_', '-', '.' (and '/')")
         self._u_max_given = None if u_max is None else float(u_max)
-        self.u_max = U_MAX_J if u_max is None else float(u_max)
         self.batch_steps = int(batch_steps)
         self.color = color
         self._blueprint = blueprint

@@ -12,7 +12,8 @@ import numpy as np
 from ebapf_sim.types import FieldImage
 
 U_MAX_J = 30.0
-"""Default top of the potential's colour range (J); higher values are clipped."""
+"""Top of the potential's colour range (J) until the first field image sets it (and when the start's
+potential is not finite); higher values are clipped."""
 FORCE_M_PER_N = 0.5
 """Length of a force arrow per newton (m/N)."""
 FORCE_MAX_M = 2.0
