@@ -1,7 +1,8 @@
 """Frozen world records and the geometry queries on them.
 
 A world is a rectangle (whose border is a wall), polygonal obstacles (possibly concave, never
-convex-hulled, possibly with holes), a robot start and a goal. Obstacle rings follow one
+convex-hulled, possibly with holes), a robot start and a goal, or several robots each with its own
+goal (:class:`AgentSpec`), and moving obstacles that translate along paths (:class:`MoverSpec`). Obstacle rings follow one
 orientation rule: the material is on the left, so an outer ring runs counter-clockwise and a hole
 runs clockwise. Build a validated :class:`WorldSpec` with :func:`ebapf_sim.world.load_world`,
 :func:`ebapf_sim.world.world_from_dict` or :func:`ebapf_sim.world.import_map`. Nothing here
@@ -11,6 +12,7 @@ imports pymunk or rerun.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,11 +102,118 @@ class ObstacleSpec:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class MoverSpec:
+    """A moving obstacle: a rigid shape that translates (never rotates) along a polyline path.
+
+    The shape is a circle of ``radius_m`` (``vertices`` empty) or a simple polygon whose ``vertices``
+    (CCW, not closed) are given *relative to its reference point*, the polygon's centroid; a circle's
+    reference point is its centre. At time ``t`` the reference point is at arc length
+    ``start_offset_m + speed_mps * t`` along ``path``, folded back and forth for ``mode = "bounce"``
+    (reverse at either end) or wrapped for ``mode = "loop"`` (the path is closed back to its first point).
+    """
+
+    path: tuple[tuple[float, float], ...]
+    speed_mps: float
+    mode: str = "bounce"
+    start_offset_m: float = 0.0
+    radius_m: float = 0.0
+    vertices: Ring = ()
+
+    @property
+    def kind(self) -> str:
+        return "circle" if self.radius_m > 0.0 else "polygon"
+
+    @property
+    def waypoints(self) -> tuple[tuple[float, float], ...]:
+        """The path the reference point follows, closed back to its start for ``loop``."""
+        return (*self.path, self.path[0]) if self.mode == "loop" else self.path
+
+    @property
+    def length_m(self) -> float:
+        """Length of :attr:`waypoints` (m)."""
+        return _path_geometry(self.waypoints)[1][-1]
+
+    def arc(self, t_s: float) -> float:
+        """Arc length of the reference point along :attr:`waypoints` at time ``t_s``."""
+        length = self.length_m
+        s = self.start_offset_m + self.speed_mps * t_s
+        if length <= 0.0:
+            return 0.0
+        if self.mode == "loop":
+            return s % length
+        s %= 2.0 * length
+        return 2.0 * length - s if s > length else s
+
+    def position(self, t_s: float) -> tuple[float, float]:
+        """The reference point at time ``t_s`` (s)."""
+        pts, cum = _path_geometry(self.waypoints)
+        s = self.arc(t_s)
+        i = min(max(_bisect(cum, s) - 1, 0), len(pts) - 2)
+        seg = cum[i + 1] - cum[i]
+        u = 0.0 if seg <= 0.0 else (s - cum[i]) / seg
+        (ax, ay), (bx, by) = pts[i], pts[i + 1]
+        return ax + u * (bx - ax), ay + u * (by - ay)
+
+    def outline(self, at: tuple[float, float]) -> np.ndarray:
+        """The shape's boundary with its reference point at ``at``: ``(K, 2)`` vertices (a circle as
+        :data:`CIRCLE_SEGMENTS` points)."""
+        if self.kind == "circle":
+            a = 2.0 * np.pi * np.arange(CIRCLE_SEGMENTS) / CIRCLE_SEGMENTS
+            return np.column_stack([at[0] + self.radius_m * np.cos(a), at[1] + self.radius_m * np.sin(a)])
+        return np.asarray(self.vertices, dtype=float) + np.asarray(at, dtype=float)
+
+    def polygon(self, at: tuple[float, float]) -> shapely.Polygon:
+        """The shape as a shapely polygon (a circle buffered exactly enough for overlap checks)."""
+        if self.kind == "circle":
+            return shapely.Point(at).buffer(self.radius_m, quad_segs=64)
+        return shapely.Polygon(self.outline(at))
+
+    @property
+    def extent_m(self) -> float:
+        """Largest distance from the reference point to the shape's boundary."""
+        if self.kind == "circle":
+            return self.radius_m
+        return float(np.max(np.hypot(*np.asarray(self.vertices, dtype=float).T)))
+
+
+@functools.lru_cache(maxsize=256)
+def _path_geometry(points: tuple[tuple[float, float], ...]) -> tuple[tuple[tuple[float, float], ...], tuple[float, ...]]:
+    cum = [0.0]
+    for (ax, ay), (bx, by) in zip(points[:-1], points[1:], strict=True):
+        cum.append(cum[-1] + math.hypot(bx - ax, by - ay))
+    return points, tuple(cum)
+
+
+def _bisect(cum: tuple[float, ...], s: float) -> int:
+    """Index of the first cumulative length > ``s``."""
+    lo, hi = 0, len(cum)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cum[mid] <= s:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AgentSpec:
+    """One robot of a ``[[robots]]`` world: its body, its goal and, optionally, its own controller name."""
+
+    robot: RobotSpec
+    goal: GoalSpec
+    controller: str | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class WorldSpec:
     """A validated scenario.
 
     ``bounds`` is ``(xmin, ymin, xmax, ymax)`` in metres; ``controller`` holds the optional
-    ``[controller]`` overrides as sorted ``(name, value)`` pairs.
+    ``[controller]`` overrides as sorted ``(name, value)`` pairs. ``robots`` is empty for a world with
+    one ``[robot]`` + ``[goal]``; a ``[[robots]]`` world lists them there, and ``robot``/``goal`` are
+    its first robot's (so code that handles one robot still reads a fleet's first). :attr:`agents`
+    gives every robot either way.
     """
 
     name: str
@@ -115,7 +224,24 @@ class WorldSpec:
     goal: GoalSpec
     obstacles: tuple[ObstacleSpec, ...] = ()
     controller: tuple[tuple[str, float | int | str | bool], ...] = ()
+    movers: tuple[MoverSpec, ...] = ()
+    robots: tuple[AgentSpec, ...] = ()
     source: str = "<memory>"
+
+    @property
+    def agents(self) -> tuple[AgentSpec, ...]:
+        """Every robot with its goal: the ``[[robots]]`` list, or the one ``[robot]`` + ``[goal]``."""
+        return self.robots or (AgentSpec(robot=self.robot, goal=self.goal),)
+
+    @property
+    def multi_robot(self) -> bool:
+        """Whether the world was written with ``[[robots]]`` (results and recordings then list robots)."""
+        return bool(self.robots)
+
+    @property
+    def dynamic(self) -> bool:
+        """Whether anything but the robot under test moves (movers, or other robots)."""
+        return bool(self.movers) or len(self.agents) > 1
 
     @property
     def width(self) -> float:
