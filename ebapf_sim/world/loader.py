@@ -19,7 +19,9 @@ from ebapf_sim.validate import did_you_mean
 from ebapf_sim.world.spec import (
     CIRCLE_SEGMENTS,
     EPS_M,
+    AgentSpec,
     GoalSpec,
+    MoverSpec,
     ObstacleSpec,
     RobotSpec,
     SensorSpec,
@@ -197,9 +199,37 @@ def _join(key: str, name: str) -> str:
 
 def _fields(value: object, key: str, spec: dict, required=()) -> dict:
     """Check a table against ``spec`` (file key -> (attribute, converter)); return attribute kwargs."""
-    table = _table(value, key, spec, required)
+    return _convert(_table(value, key, spec, required), key, spec)
+
+
+def _convert(table: dict, key: str, spec: dict) -> dict:
+    """The attribute kwargs of the keys of ``table`` that ``spec`` names (a table already checked)."""
     return {attr: convert(table[name], _join(key, name)) for name, (attr, convert) in spec.items()
             if name in table}
+
+
+def _choice(*choices: str):
+    """A string converter that accepts only ``choices`` (with the near one suggested)."""
+
+    def convert(value: object, key: str) -> str:
+        text = _string(value, key)
+        if text not in choices:
+            options = " or ".join(repr(c) for c in choices)
+            raise _Invalid(key, f"expected {options}, got {_describe(value)}{did_you_mean(text, choices)}")
+        return text
+
+    return convert
+
+
+def _controller_name(value: object, key: str) -> str:
+    """A registered controller name (``ebapf_sim.controllers.controller_names()``)."""
+    from ebapf_sim.controllers import controller_names  # here: the world layer does not need them otherwise
+
+    name = _string(value, key)
+    names = controller_names()
+    if name not in names:
+        raise _Invalid(key, f"unknown controller {name!r}{did_you_mean(name, names)}; choose from {', '.join(names)}")
+    return name
 
 
 _ROBOT = {"start": ("start", _pair), "radius": ("radius_m", _positive), "mass": ("mass_kg", _positive),
@@ -208,18 +238,30 @@ _ROBOT = {"start": ("start", _pair), "radius": ("radius_m", _positive), "mass": 
 _SENSOR = {"rays": ("rays", _count), "range": ("range_m", _positive), "fov_deg": ("fov_deg", _fov),
            "noise_std": ("noise_std_m", _non_negative)}
 _GOAL = {"position": ("position", _pair), "tolerance": ("tolerance_m", _positive)}
-_TOP = ("name", "description", "bounds", "robot", "sensor", "goal", "obstacles", "controller")
+_AGENT_GOAL = {"goal": ("position", _pair), "goal_tolerance": ("tolerance_m", _positive)}
+"""The goal keys of a ``[[robots]]`` table (its other keys are :data:`_ROBOT`'s and ``controller``)."""
+_AGENT = {**_ROBOT, **_AGENT_GOAL, "controller": ("controller", _controller_name)}
+_MOVER = {"speed": ("speed_mps", _positive), "mode": ("mode", _choice("bounce", "loop")),
+          "start_offset_m": ("start_offset_m", _non_negative)}
+"""The scalar keys of a ``[[movers]]`` table; its shape (``circle`` / ``polygon``) and ``path`` are parsed apart."""
+_MOVER_KEYS = ("circle", "polygon", "path", *_MOVER)
+_TOP = ("name", "description", "bounds", "robot", "sensor", "goal", "obstacles", "controller", "movers", "robots")
+_NOWHERE = (-math.inf, -math.inf, math.inf, math.inf)  # "bounds" for a mover's shape: drawn anywhere
 
 FILE_KEYS: dict[str, tuple[tuple[str, str], ...]] = {
     table: tuple((key, attr) for key, (attr, _) in spec.items())
-    for table, spec in (("robot", _ROBOT), ("sensor", _SENSOR), ("goal", _GOAL))}
-"""Per table (``robot``, ``sensor``, ``goal``): the ``(file key, attribute)`` pairs, in file order."""
+    for table, spec in (("robot", _ROBOT), ("sensor", _SENSOR), ("goal", _GOAL), ("movers", _MOVER))}
+FILE_KEYS["robots"] = (*((key, f"robot.{attr}") for key, (attr, _) in _ROBOT.items()),
+                       *((key, f"goal.{attr}") for key, (attr, _) in _AGENT_GOAL.items()))
+"""Per table (``robot``, ``sensor``, ``goal``): the ``(file key, attribute)`` pairs, in file order; for
+``movers`` the scalar keys (after the shape and ``path``); for ``robots`` the ``(file key, dotted attribute of
+the AgentSpec)`` pairs bar ``controller`` (written only when set)."""
 
 
 def _parse(data: object, source: str) -> WorldSpec:
     if not isinstance(data, dict):
         raise _Invalid("file", f"expected a table at the top level, got {_describe(data)}")
-    _table(data, "", _TOP, ("name", "bounds", "robot", "goal"))
+    _table(data, "", _TOP, ("name", "bounds"))
     name = _string(data["name"], "name")
     if not name.strip():
         raise _Invalid("name", "must be a non-empty string")
@@ -229,21 +271,77 @@ def _parse(data: object, source: str) -> WorldSpec:
         if hi <= lo:
             message = f"{axis}max must be > {axis}min (got {axis}min={lo:g}, {axis}max={hi:g})"
             raise _Invalid("bounds", message)
-    robot = RobotSpec(**_fields(data["robot"], "robot", _ROBOT, ("start",)))
+    agents = _agents(data)
     sensor = SensorSpec(**_fields(data.get("sensor", {}), "sensor", _SENSOR))
-    goal = GoalSpec(**_fields(data["goal"], "goal", _GOAL, ("position",)))
-    obstacles = data.get("obstacles", [])
-    if not isinstance(obstacles, list | tuple):
-        raise _Invalid("obstacles", f"expected an array of tables, got {_describe(obstacles)}")
+    obstacles = tuple(_obstacle(o, f"obstacles[{i}]", bounds) for i, o in enumerate(_array(data, "obstacles")))
+    movers = tuple(_mover(m, f"movers[{i}]", bounds) for i, m in enumerate(_array(data, "movers")))
     world = WorldSpec(
-        name=name, description=description, bounds=bounds, robot=robot, sensor=sensor, goal=goal,
-        obstacles=tuple(_obstacle(o, f"obstacles[{i}]", bounds) for i, o in enumerate(obstacles)),
-        controller=_controller(data.get("controller", {})), source=source)
-    _check_placement(world, world.robot.start, "robot.start")
-    _check_placement(world, world.goal.position, "goal.position")
+        name=name, description=description, bounds=bounds, robot=agents[0].robot, sensor=sensor,
+        goal=agents[0].goal, obstacles=obstacles, controller=_controller(data.get("controller", {})),
+        movers=movers, robots=agents if "robots" in data else (), source=source)
+    if world.multi_robot:
+        start_keys = [f"robots[{i}].start" for i in range(len(agents))]
+        goal_keys = [f"robots[{i}].goal" for i in range(len(agents))]
+    else:
+        start_keys, goal_keys = ["robot.start"], ["goal.position"]
+    for agent, start_key, goal_key in zip(agents, start_keys, goal_keys, strict=True):
+        _check_placement(world, agent.robot.start, start_key, agent.robot.radius_m)
+        _check_placement(world, agent.goal.position, goal_key, agent.robot.radius_m)
+    _check_apart(agents, [a.robot.start for a in agents], start_keys)
+    _check_apart(agents, [a.goal.position for a in agents], goal_keys)
+    for i, mover in enumerate(movers):  # movers may pass over obstacles and goals, never start on a robot
+        for agent, start_key in zip(agents, start_keys, strict=True):
+            gap = mover.distance(agent.robot.start, 0.0) - agent.robot.radius_m
+            if gap < -EPS_M:
+                raise _Invalid(f"movers[{i}]", f"at t = 0 (at {_fmt(mover.position(0.0))}) it overlaps the robot "
+                                               f"at {start_key} {_fmt(agent.robot.start)} "
+                                               f"(clearance {gap:.3g} m < 0)")
     return world
 
 
+def _array(data: dict, key: str) -> list:
+    """The array of tables ``data[key]`` (``[[key]]`` in the file), empty if absent."""
+    items = data.get(key, [])
+    if not isinstance(items, list | tuple):
+        raise _Invalid(key, f"expected an array of tables, got {_describe(items)}")
+    return list(items)
+
+
+def _agents(data: dict) -> tuple[AgentSpec, ...]:
+    """The robots: the one ``[robot]`` + ``[goal]``, or every ``[[robots]]`` table (never both)."""
+    if "robots" not in data:
+        for key in ("robot", "goal"):
+            if key not in data:
+                raise _Invalid(key, "missing required key (a world has [robot] + [goal], or [[robots]])")
+        robot = RobotSpec(**_fields(data["robot"], "robot", _ROBOT, ("start",)))
+        goal = GoalSpec(**_fields(data["goal"], "goal", _GOAL, ("position",)))
+        return (AgentSpec(robot=robot, goal=goal),)
+    for key in ("robot", "goal"):
+        if key in data:
+            raise _Invalid(key, "not allowed with [[robots]] (a world has [robot] + [goal], or [[robots]], "
+                                "each with its own start and goal)")
+    items = _array(data, "robots")
+    if not items:
+        raise _Invalid("robots", "expected at least one [[robots]] table, got an empty array")
+    agents = []
+    for i, item in enumerate(items):
+        key = f"robots[{i}]"
+        table = _table(item, key, _AGENT, ("start", "goal"))
+        agents.append(AgentSpec(robot=RobotSpec(**_convert(table, key, _ROBOT)),
+                                goal=GoalSpec(**_convert(table, key, _AGENT_GOAL)),
+                                controller=_convert(table, key, _AGENT).get("controller")))
+    return tuple(agents)
+
+
+def _check_apart(agents, points, keys) -> None:
+    """Robot discs at ``points`` (one per agent) must not overlap: centres apart by more than the radii."""
+    for j in range(1, len(points)):
+        for i in range(j):
+            need = agents[i].robot.radius_m + agents[j].robot.radius_m
+            apart = math.dist(points[i], points[j])
+            if apart <= need:
+                raise _Invalid(keys[j], f"too close to {keys[i]} ({apart:.3g} m apart, must be > {need:g} m, "
+                                        "the sum of the radii)")
 def _controller(value: object) -> tuple[tuple[str, float | int | str | bool], ...]:
     if not isinstance(value, dict):
         raise _Invalid("controller", f"expected a table, got {_describe(value)}")
@@ -281,6 +379,52 @@ def _obstacle(value: object, key: str, bounds) -> ObstacleSpec:
     if holes and kind == "circle":
         raise _Invalid(f"{key}.holes", "not allowed with kind = 'circle'")
     return ObstacleSpec(vertices=vertices, holes=holes, kind=kind)
+
+
+def _mover(value: object, key: str, bounds) -> MoverSpec:
+    """A ``[[movers]]`` table: its shape (drawn anywhere), a path whose every waypoint keeps it in the bounds."""
+    table = _table(value, key, _MOVER_KEYS, ("path", "speed"))
+    if ("polygon" in table) == ("circle" in table):
+        raise _Invalid(key, "expected exactly one of 'polygon' or 'circle'")
+    if "circle" in table:
+        circle = _table(table["circle"], f"{key}.circle", ("center", "radius"), ("center", "radius"))
+        _pair(circle["center"], f"{key}.circle.center")  # checked, then unused: only the form matters
+        shape = {"radius_m": _positive(circle["radius"], f"{key}.circle.radius")}
+    else:
+        vertices = _ring(table["polygon"], f"{key}.polygon", _NOWHERE, ccw=True)
+        c = shapely.Polygon(vertices).centroid
+        if math.hypot(c.x, c.y) > EPS_M:  # else already centred: kept as is, so a written world reads back equal
+            vertices = tuple((x - c.x, y - c.y) for x, y in vertices)
+        shape = {"vertices": vertices}
+    path = _path(table["path"], f"{key}.path", table.get("mode") == "loop")
+    mover = MoverSpec(path=path, **shape, **_convert(table, key, _MOVER))
+    for i, p in enumerate(path):  # the shape translates along straight segments: its waypoints suffice
+        if mover.kind == "circle":
+            r = mover.radius_m
+            corners = ((p[0] - r, p[1] - r), (p[0] + r, p[1] + r))
+        else:
+            corners = mover.outline(p)
+        if not all(in_bounds(bounds, q) for q in corners):
+            raise _Invalid(f"{key}.path", f"at waypoint {i} {_fmt(p)} the {mover.kind} is not inside the bounds "
+                                          f"{_fmt(bounds)}")
+    return mover
+
+
+def _path(value: object, key: str, loop: bool) -> tuple[tuple[float, float], ...]:
+    """At least 2 distinct waypoints; repeated consecutive ones (and, for a loop, a closing copy of the
+    first) are dropped, as for polygon vertices."""
+    if not isinstance(value, list | tuple):
+        raise _Invalid(key, f"expected a list of [x, y] waypoints, got {_describe(value)}")
+    points: list[tuple[float, float]] = []
+    for i, v in enumerate(value):
+        p = _vector(v, key, 2, f"waypoint {i}: ")
+        if not points or p != points[-1]:
+            points.append(p)
+    while loop and len(points) > 1 and points[-1] == points[0]:
+        points.pop()
+    if len(points) < 2:
+        raise _Invalid(key, f"needs at least 2 distinct waypoints, got {len(points)}")
+    return tuple(points)
 
 
 def _ring(value: object, key: str, bounds, *, ccw: bool) -> tuple[tuple[float, float], ...]:
@@ -362,9 +506,8 @@ def _is_regular(vertices) -> bool:
     return bool(np.ptp(radii) <= 1e-6 * radii.mean() and np.ptp(sides) <= 1e-6 * sides.mean())
 
 
-def _check_placement(world: WorldSpec, point: tuple[float, float], key: str) -> None:
-    """The robot disc at ``point`` must lie inside the bounds and touch no obstacle (a hole is free)."""
-    radius = world.robot.radius_m
+def _check_placement(world: WorldSpec, point: tuple[float, float], key: str, radius: float) -> None:
+    """The robot disc of ``radius`` at ``point`` must lie inside the bounds and touch no obstacle (a hole is free)."""
     _, border, obstacle_dist, inside = distances(world, point)
     if border - radius < -EPS_M:
         raise _Invalid(key, f"outside the bounds {_fmt(world.bounds)} (the robot disc of radius {radius:g} m "

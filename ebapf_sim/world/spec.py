@@ -2,11 +2,11 @@
 
 A world is a rectangle (whose border is a wall), polygonal obstacles (possibly concave, never
 convex-hulled, possibly with holes), a robot start and a goal, or several robots each with its own
-goal (:class:`AgentSpec`), and moving obstacles that translate along paths (:class:`MoverSpec`). Obstacle rings follow one
-orientation rule: the material is on the left, so an outer ring runs counter-clockwise and a hole
-runs clockwise. Build a validated :class:`WorldSpec` with :func:`ebapf_sim.world.load_world`,
-:func:`ebapf_sim.world.world_from_dict` or :func:`ebapf_sim.world.import_map`. Nothing here
-imports pymunk or rerun.
+goal (:class:`AgentSpec`), and moving obstacles that translate along paths (:class:`MoverSpec`).
+Obstacle rings follow one orientation rule: the material is on the left, so an outer ring runs
+counter-clockwise and a hole runs clockwise. Build a validated :class:`WorldSpec` with
+:func:`ebapf_sim.world.load_world`, :func:`ebapf_sim.world.world_from_dict` or
+:func:`ebapf_sim.world.import_map`. Nothing here imports pymunk or rerun.
 """
 
 from __future__ import annotations
@@ -168,6 +168,13 @@ class MoverSpec:
             return shapely.Point(at).buffer(self.radius_m, quad_segs=64)
         return shapely.Polygon(self.outline(at))
 
+    def distance(self, point: tuple[float, float], t_s: float) -> float:
+        """Exact distance (m) from ``point`` to the shape at time ``t_s``; 0 on or inside it."""
+        at = self.position(t_s)
+        if self.kind == "circle":
+            return max(0.0, math.hypot(point[0] - at[0], point[1] - at[1]) - self.radius_m)
+        return float(self.polygon(at).distance(shapely.Point(point)))
+
     @property
     def extent_m(self) -> float:
         """Largest distance from the reference point to the shape's boundary."""
@@ -177,7 +184,8 @@ class MoverSpec:
 
 
 @functools.lru_cache(maxsize=256)
-def _path_geometry(points: tuple[tuple[float, float], ...]) -> tuple[tuple[tuple[float, float], ...], tuple[float, ...]]:
+def _path_geometry(points: tuple[tuple[float, float], ...]) -> tuple[tuple[tuple[float, float], ...],
+                                                                      tuple[float, ...]]:
     cum = [0.0]
     for (ax, ay), (bx, by) in zip(points[:-1], points[1:], strict=True):
         cum.append(cum[-1] + math.hypot(bx - ax, by - ay))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 from ebapf_sim.world.loader import FILE_KEYS
 from ebapf_sim.world.spec import WorldSpec
 
@@ -12,11 +14,15 @@ def to_toml(world: WorldSpec) -> str:
     """Serialise to a world file that :func:`ebapf_sim.world.load_world` reads back to an equal spec.
 
     Every float is written as its shortest exact ``repr``. Circle obstacles are written as their
-    polygon plus ``kind = "circle"`` so they round-trip exactly; holes go one ring a line.
+    polygon plus ``kind = "circle"`` so they round-trip exactly; holes go one ring a line. A
+    ``[[robots]]`` world is written with ``[[robots]]`` (and no ``[robot]`` / ``[goal]``); movers are
+    written with every key, a polygon mover's vertices relative to its centroid.
     """
     out = [f"name = {_value(world.name)}", f"description = {_value(world.description)}",
            f"bounds = {_value(world.bounds)}"]
-    for table, obj in (("robot", world.robot), ("sensor", world.sensor), ("goal", world.goal)):
+    tables = (("sensor", world.sensor),) if world.multi_robot else \
+        (("robot", world.robot), ("sensor", world.sensor), ("goal", world.goal))
+    for table, obj in tables:
         out += ["", f"[{table}]"]
         out += [f"{key} = {_value(getattr(obj, attr))}" for key, attr in FILE_KEYS[table]]
     if world.controller:
@@ -28,6 +34,19 @@ def to_toml(world: WorldSpec) -> str:
             out += ["holes = [", *(f"  {_value(h)}," for h in obstacle.holes), "]"]
         if obstacle.kind != "polygon":
             out.append(f"kind = {_value(obstacle.kind)}")
+    for agent in world.robots:
+        out += ["", "[[robots]]"]
+        out += [f"{key} = {_value(attrgetter(attr)(agent))}" for key, attr in FILE_KEYS["robots"]]
+        if agent.controller is not None:
+            out.append(f"controller = {_value(agent.controller)}")
+    for mover in world.movers:
+        out += ["", "[[movers]]"]
+        if mover.kind == "circle":  # drawn at its first waypoint (only its radius is read back)
+            out.append(f"circle = {{ center = {_value(mover.path[0])}, radius = {_value(mover.radius_m)} }}")
+        else:  # relative to its centroid, as stored (a centred polygon is read back as written)
+            out.append(f"polygon = {_value(mover.vertices)}")
+        out.append(f"path = {_value(mover.path)}")
+        out += [f"{key} = {_value(getattr(mover, attr))}" for key, attr in FILE_KEYS["movers"]]
     return "\n".join(out) + "\n"
 
 
