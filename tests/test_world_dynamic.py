@@ -412,3 +412,13 @@ def test_shipped_dynamic_worlds_hold_what_they_say():
     assert 3 <= len(people.movers) <= 5 and {m.mode for m in people.movers} == {"bounce", "loop"}
     route = shapely.LineString([people.robot.start, people.goal.position])
     assert all(shapely.LineString(m.waypoints).intersects(route) for m in people.movers)
+
+
+def test_the_readme_example_loads():
+    readme = (WORLDS.parent / "README.md").read_text(encoding="utf-8")
+    section = readme.split("### Moving obstacles and several robots", 1)[1]
+    block = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    world = world_from_dict(tomllib.loads('name = "readme"\nbounds = [0.0, 0.0, 20.0, 20.0]\n' + block))
+    assert world.movers == (MoverSpec(path=((6.0, 4.0), (6.0, 16.0)), speed_mps=0.6, radius_m=0.3),)
+    assert [(a.robot.start, a.goal.position, a.controller) for a in world.robots] == \
+        [((2.0, 10.0), (18.0, 10.0), "ebapf"), ((18.0, 10.0), (2.0, 10.0), None)]
