@@ -4,6 +4,12 @@
 or ``truncated``); :func:`run_episode` is the whole loop over it. A step's phases are methods of their
 own (``_sense``, ``_map``, ``_control``, ``_physics``, ``_record``), so a profiler, or a
 :class:`PhaseTimer` passed to the episode, sees each of them.
+
+A world with several robots (``[[robots]]``) runs them all in one episode: each robot has its own
+sensor, map, controller and tallies (an :class:`_Agent`); every step, each running robot is
+controlled, then one physics step moves them all, then each senses and maps the new instant. A robot
+that has finished (goal reached, or its controller gave up) brakes to a stop and stays in the world as
+an obstacle for the others; the episode ends when every robot has finished or the budget runs out.
 """
 
 from __future__ import annotations
@@ -19,8 +25,9 @@ import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.params import SIM_KEYS, SimParams, sim_params, split_params
-from ebapf_sim.physics import Simulation
+from ebapf_sim.moving import moving_shapes
+from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
+from ebapf_sim.physics import CONTACT_KINDS, Simulation
 from ebapf_sim.sensors import RangeSensor, Scan
 from ebapf_sim.types import (
     Command,
@@ -33,13 +40,15 @@ from ebapf_sim.types import (
     TaskInfo,
 )
 from ebapf_sim.world import WorldSpec
+from ebapf_sim.world.spec import AgentSpec
 
 __all__ = ["RESULT_FIELDS", "SIM_KEYS", "Episode", "EpisodeResult", "PhaseTimer", "SimParams", "StepResult",
            "run_episode", "split_params"]
 
-RESULT_FIELDS = ("world", "controller", "seed", "reached_goal", "outcome", "steps", "max_steps", "sim_time_s",
-                 "path_length_m", "optimal_length_m", "collisions", "min_clearance_m", "equilibria",
-                 "sources_injected", "wall_time_s")
+RESULT_FIELDS = ("world", "controller", "seed", "robot", "reached_goal", "outcome", "steps", "max_steps",
+                 "sim_time_s", "path_length_m", "optimal_length_m", "collisions", "contacts_static",
+                 "contacts_mover", "contacts_robot", "min_clearance_m", "equilibria", "sources_injected",
+                 "wall_time_s")
 
 PHASES = ("sensing", "mapping", "control", "physics", "record")
 
@@ -51,12 +60,21 @@ class EpisodeResult:
     ``outcome`` is ``reached_goal`` or ``stalled`` (terminated: the task ended), ``timeout`` (truncated
     at ``max_steps``), ``interrupted``, or ``running`` while the episode is still going.
     ``optimal_length_m`` is left ``None`` by the loop; callers that want the reference fill it in
-    (:func:`ebapf_sim.optimal.optimal_length`).
+    (:func:`ebapf_sim.optimal.optimal_length`). ``collisions`` is the sum of the contacts by kind
+    (``contacts_static``: walls and obstacles, ``contacts_mover``, ``contacts_robot``: other robots).
+
+    In a ``[[robots]]`` world the episode's result is the whole scene's: ``robots`` lists one result per
+    robot (``robot`` = its index; ``steps`` = the step it finished at), and the scene's own fields are
+    totals (contacts, path length, equilibria, sources), the smallest clearance, ``reached_goal`` =
+    every robot reached its goal, ``outcome`` = ``reached_goal`` if all did, else ``timeout`` if any robot
+    was still running at the budget, else ``stalled``; its ``robot`` is ``None`` and its
+    ``trajectory`` robot 0's.
     """
 
     world: str
     controller: str
     seed: int
+    robot: int | None
     reached_goal: bool
     outcome: str
     steps: int
@@ -65,6 +83,9 @@ class EpisodeResult:
     path_length_m: float
     optimal_length_m: float | None
     collisions: int
+    contacts_static: int
+    contacts_mover: int
+    contacts_robot: int
     min_clearance_m: float
     equilibria: int
     sources_injected: int
@@ -72,9 +93,19 @@ class EpisodeResult:
     trajectory: np.ndarray = field(repr=False)
     events: list[Event] = field(repr=False, default_factory=list)
     params: dict[str, Any] = field(repr=False, default_factory=dict)
+    robots: list[EpisodeResult] | None = field(repr=False, default=None)
 
     def as_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in RESULT_FIELDS}
+        """The result object: :data:`RESULT_FIELDS`; a scene's adds ``robots`` (and has no ``robot``)."""
+        if self.robots is None:
+            return {k: getattr(self, k) for k in RESULT_FIELDS}
+        out = {k: getattr(self, k) for k in RESULT_FIELDS if k != "robot"}
+        out["robots"] = [r.as_dict() for r in self.robots]
+        return out
+
+    def rows(self) -> list[EpisodeResult]:
+        """One result per robot (a one-robot episode: itself)."""
+        return [self] if self.robots is None else list(self.robots)
 
 
 @dataclass(slots=True)
@@ -104,17 +135,44 @@ class PhaseTimer:
         self.seconds[phase] += seconds
 
 
+class _Agent:
+    """One robot's share of an episode: its controller, task, sensor, map and tallies."""
+
+    def __init__(self, index: int, spec: AgentSpec, controller: Controller, task: TaskInfo, sensor: RangeSensor):
+        self.index = index
+        self.spec = spec
+        self.controller = controller
+        self.task = task
+        self.sensor = sensor
+
+    def reset(self, sp: SimParams, heading_deg: float) -> None:
+        self.outcome = "running"
+        self.steps = 0
+        self.path_length_m = 0.0
+        self.min_clearance_m = math.inf
+        self.events: list[Event] = []
+        self.contacts_seen = 0
+        self.traj = np.empty((sp.max_steps + 1, 2))
+        self.heading = math.radians(heading_deg)
+        self.final_events: list[Event] = []
+        self.params: dict[str, Any] = {}
+
+
 class Episode:
     """One episode of a controller in a world, stepped by the caller.
 
     Args:
         world: the scenario.
         controller: a registered controller name, or a Controller instance (then ``params`` only sets
-            :class:`SimParams` keys).
+            :class:`SimParams` keys). In a ``[[robots]]`` world, the controller of every robot that does
+            not name its own (an instance only for a world of one robot).
         params: ``--set``-style overrides (strings or values) for the simulation and the controller,
-            on top of the world's ``[controller]`` table.
-        seed: seeds one ``SeedSequence``; its children drive sensor noise and the controller.
+            on top of the world's ``[controller]`` table (in a fleet of several controllers, each key
+            goes to the controllers that have it).
+        seed: seeds one ``SeedSequence``; its children drive sensor noise and the controller (robot
+            ``k`` takes children ``2k`` and ``2k + 1``).
         recorder: a sink called every step (``None``: nothing is recorded, and no step record is built).
+            In a ``[[robots]]`` world, ``recorder.robot(k)`` is robot ``k``'s sink.
         max_steps: overrides ``SimParams.max_steps``.
         timer: a :class:`PhaseTimer` to charge each phase's wall time to (``None``: not timed).
 
@@ -126,12 +184,20 @@ class Episode:
     def __init__(self, world: WorldSpec, controller: str | Controller = "ebapf", *,
                  params: Mapping[str, Any] | None = None, seed: int = 0, recorder: Recorder | None = None,
                  max_steps: int | None = None, timer: PhaseTimer | None = None):
+        specs = world.agents
         if isinstance(controller, str):
-            sim_p, ctrl_p = split_params(controller, params, world)
-            self.controller: Controller = controller_class(controller)(ctrl_p)
+            names = [a.controller or controller for a in specs]
+            if len(specs) == 1:
+                sim_p, ctrl_p = split_params(names[0], params, world)
+                ctrl_ps = [ctrl_p]
+            else:
+                sim_p, ctrl_ps = fleet_params(names, params, world)
+            controllers: list[Controller] = [controller_class(n)(p) for n, p in zip(names, ctrl_ps, strict=True)]
         else:
+            if len(specs) != 1:
+                raise ParamError(f"{world.source}: a controller instance can drive a world of one robot only")
             sim_p = sim_params(params)
-            self.controller = controller
+            controllers = [controller]
         if max_steps is not None:
             if int(max_steps) < 1:
                 raise ParamError("max_steps: must be an integer >= 1")
@@ -141,14 +207,24 @@ class Episode:
         self.recorder = recorder
         self.timer = timer
         self.seed = seed
-        robot = world.robot
-        self.task = TaskInfo(goal=np.array(world.goal.position, dtype=float), goal_tolerance_m=world.goal.tolerance_m,
-                             robot_radius_m=robot.radius_m, robot_mass_kg=robot.mass_kg,
-                             max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
-                             dt_s=self.sim_params.dt_s, bounds=world.bounds,
-                             sensor_range_m=world.sensor.range_m)
-        self._sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m, fov_deg=world.sensor.fov_deg,
-                                   noise_std_m=world.sensor.noise_std_m, edges=world.edges(), bounds=world.bounds)
+        sensor = None
+        self.agents: list[_Agent] = []
+        for k, (spec, ctrl) in enumerate(zip(specs, controllers, strict=True)):
+            robot = spec.robot
+            task = TaskInfo(goal=np.array(spec.goal.position, dtype=float), goal_tolerance_m=spec.goal.tolerance_m,
+                            robot_radius_m=robot.radius_m, robot_mass_kg=robot.mass_kg,
+                            max_speed_mps=robot.max_speed_mps, max_force_n=robot.max_force_n,
+                            dt_s=self.sim_params.dt_s, bounds=world.bounds, sensor_range_m=world.sensor.range_m)
+            if sensor is None:
+                sensor = RangeSensor(rays=world.sensor.rays, range_m=world.sensor.range_m,
+                                     fov_deg=world.sensor.fov_deg, noise_std_m=world.sensor.noise_std_m,
+                                     edges=world.edges(), bounds=world.bounds)
+            else:  # the robots share the static edge index
+                sensor = sensor.clone()
+            self.agents.append(_Agent(k, spec, ctrl, task, sensor))
+        self.controller: Controller = self.agents[0].controller
+        self.task = self.agents[0].task
+        self._sensor = self.agents[0].sensor
         self._check()
         self._started = False
         self._closed = False
@@ -157,7 +233,8 @@ class Episode:
         """Raise :class:`ParamError` now for parameters that only the robot and the task can judge."""
         try:
             Simulation.check_step(self.world, dt=self.sim_params.dt_s, substeps=self.sim_params.substeps)
-            self.controller.reset(rng=np.random.default_rng(0), task=self.task)
+            for agent in self.agents:
+                agent.controller.reset(rng=np.random.default_rng(0), task=agent.task)
         except ParamError:
             raise
         except ValueError as exc:
@@ -165,7 +242,7 @@ class Episode:
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Observation:
-        """Start (or restart) the episode; return the first observation.
+        """Start (or restart) the episode; return the first observation (robot 0's).
 
         ``seed`` replaces the episode's seed; ``None`` keeps the one given at construction.
         """
@@ -174,73 +251,149 @@ class Episode:
         if seed is not None:
             self.seed = int(seed)
         sp = self.sim_params
-        sensor_ss, ctrl_ss = np.random.SeedSequence(self.seed).spawn(2)
-        self._noise_rng = np.random.default_rng(sensor_ss)
+        children = np.random.SeedSequence(self.seed).spawn(2 * len(self.agents))
         self.sim = Simulation(self.world, dt=sp.dt_s, substeps=sp.substeps)
-        self.grid = OccupancyGrid(self.world.bounds, sp.cell_m)
-        self.controller.reset(rng=np.random.default_rng(ctrl_ss), task=self.task)
-        self.params = {**dataclasses.asdict(sp), **_params_of(self.controller)}
+        self._dynamic = self.world.dynamic
+        forget = sp.forgets(self.world)
+        self._turns_with_motion = self.world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed
+        for agent in self.agents:
+            agent.noise_rng = np.random.default_rng(children[2 * agent.index])
+            agent.grid = OccupancyGrid(self.world.bounds, sp.cell_m, forget=forget)
+            agent.controller.reset(rng=np.random.default_rng(children[2 * agent.index + 1]), task=agent.task)
+            agent.reset(sp, agent.spec.robot.heading_deg)
+            agent.params = {**dataclasses.asdict(sp), **_params_of(agent.controller)}
+        self.params = self.agents[0].params
         self._recording = self.recorder is not None
         if self._recording:
-            self.recorder.begin(self.world, {"controller": self.controller.name, "seed": self.seed,
-                                             "params": self.params})
-        self._heading = math.radians(self.world.robot.heading_deg)
-        self._turns_with_motion = self.world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed
+            meta = {"controller": self._controller_label(), "seed": self.seed, "params": self.params}
+            if self.world.multi_robot:
+                meta["robots"] = [{"controller": a.controller.name, "params": a.params} for a in self.agents]
+            self.recorder.begin(self.world, meta)
+            self._sinks = ([self.recorder.robot(a.index) for a in self.agents] if self.world.multi_robot
+                           else [self.recorder])
         self.steps = 0
-        self.path_length_m = 0.0
-        self.min_clearance_m = math.inf
         self.outcome = "running"
         self.events: list[Event] = []
-        self._contacts_seen = 0
-        self._traj = np.empty((sp.max_steps + 1, 2))
         self._t0 = time.perf_counter()
         self._wall = 0.0
         self._started, self._closed = True, False
-        self._observe(self.sim.position)
+        self._observe_all()
         return self.obs
+
+    # single-robot views (robot 0)
+    @property
+    def obs(self) -> Observation:
+        return self.agents[0].obs
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        return self.agents[0].grid
+
+    @property
+    def observations(self) -> list[Observation]:
+        """Every robot's current observation."""
+        return [a.obs for a in self.agents]
 
     def step(self, command: Command | np.ndarray | None = None) -> StepResult:
         """Advance one control step.
 
-        With ``command`` ``None`` the episode's controller acts on the current observation; otherwise
-        ``command`` (a :class:`Command` or a force array, N, world frame) is applied instead and the
-        controller is not called (the caller is the controller; a recording then shows that force as
-        the total, with no field components).
+        With ``command`` ``None`` the episode's controllers act on the current observations; otherwise
+        ``command`` (a :class:`Command` or a force array, N, world frame; for several robots an
+        ``(n, 2)`` array or a list of Commands, ``None`` entries left to their controllers) is applied
+        instead and the controller is not called (the caller is the controller; a recording then shows
+        that force as the total, with no field components). Robots that have finished brake.
         """
         if not self._started or self.outcome != "running":
             raise RuntimeError("step() on an episode that is not running: call reset() first")
-        obs = self.obs
         step = self.steps
-        if command is None:
-            cmd, trace = self._control(obs)
-        else:
-            cmd = command if isinstance(command, Command) else Command(force=np.asarray(command, dtype=float))
-            trace = None
-        pos = obs.position
-        at = (float(pos[0]), float(pos[1]))
-        events: list[Event] = [] if trace is None else list(trace.events)
-        if cmd.give_up:
-            events.append(Event("gave_up", step, at, f"{self.controller.name} gave up at an equilibrium"))
-        self._physics(cmd.force)
-        if self.sim.contacts != self._contacts_seen:
-            self._contacts_seen = self.sim.contacts
-            events.append(Event("contact", step, at, f"contact #{self._contacts_seen} with an obstacle"))
-        if self._recording:
-            self._record(obs, cmd, trace, events)
-        new_pos = self.sim.position
-        self.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
-        self.steps = step = step + 1
-        self._traj[step] = new_pos
-        if cmd.give_up:
-            self.outcome = "stalled"
-        self._observe(new_pos)
-        events.extend(self._final_events)
-        self.events.extend(events)
+        given = self._split_command(command)
+        forces = np.zeros((len(self.agents), 2))
+        moves = []
+        for agent, cmd in zip(self.agents, given, strict=True):
+            if agent.outcome != "running":
+                forces[agent.index] = self._brake(agent)
+                continue
+            obs = agent.obs
+            if cmd is None:
+                cmd, trace = self._control(agent, obs)
+            else:
+                trace = None
+            pos = obs.position
+            at = (float(pos[0]), float(pos[1]))
+            events: list[Event] = [] if trace is None else list(trace.events)
+            if cmd.give_up:
+                events.append(Event("gave_up", step, at, f"{agent.controller.name} gave up at an equilibrium"))
+            forces[agent.index] = cmd.force
+            moves.append((agent, obs, cmd, trace, events))
+        self._physics(forces if len(self.agents) > 1 else forces[0])
+        out_events: list[Event] = []
+        for agent, obs, cmd, trace, events in moves:
+            total = self.sim.robot_contacts(agent.index)
+            if total != agent.contacts_seen:
+                agent.contacts_seen = total
+                at = (float(obs.position[0]), float(obs.position[1]))
+                events.append(Event("contact", step, at, f"contact #{total} with {self._touched(agent)}"))
+            if self._recording:
+                self._record(agent, obs, cmd, trace, events)
+            pos = obs.position
+            new_pos = self.sim.robot_position(agent.index)
+            agent.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
+            agent.steps = step + 1
+            agent.traj[step + 1] = new_pos
+            if cmd.give_up:
+                agent.outcome = "stalled"
+            agent.events.extend(events)
+            out_events.extend(events)
+        self.steps = step + 1
+        self._observe_all([m[0] for m in moves])
+        for agent, *_ in moves:
+            agent.events.extend(agent.final_events)
+            out_events.extend(agent.final_events)
+        self.events.extend(out_events)
+        self._settle()
         done = self.outcome != "running"
+        cmd0 = moves[0][2] if moves and moves[0][0].index == 0 else Command(force=forces[0])
+        trace0 = moves[0][3] if moves and moves[0][0].index == 0 else None
         if done:
             self.close()
         return StepResult(observation=self.obs, terminated=self.outcome in ("reached_goal", "stalled"),
-                          truncated=self.outcome == "timeout", events=tuple(events), command=cmd, trace=trace)
+                          truncated=self.outcome == "timeout", events=tuple(out_events), command=cmd0, trace=trace0)
+
+    def _split_command(self, command: Command | np.ndarray | list | None) -> list[Command | None]:
+        n = len(self.agents)
+        if command is None:
+            return [None] * n
+        if isinstance(command, Command):
+            items: list = [command]
+        elif isinstance(command, list | tuple) and (n > 1 or not np.isscalar(command[0])):
+            items = list(command)
+        else:
+            items = list(np.asarray(command, dtype=float).reshape(-1, 2))
+        if len(items) != n:
+            raise ValueError(f"command: expected {n} force(s), got {len(items)}")
+        return [c if c is None or isinstance(c, Command) else Command(force=np.asarray(c, dtype=float))
+                for c in items]
+
+    def _brake(self, agent: _Agent) -> np.ndarray:
+        """The force that stops a finished robot within a step (clipped to its ``max_force`` by physics)."""
+        return -agent.spec.robot.mass_kg * self.sim.robot_velocity(agent.index) / self.sim_params.dt_s
+
+    def _touched(self, agent: _Agent) -> str:
+        kinds = [CONTACT_KINDS[i] for i in np.flatnonzero(self.sim._touching_kind[agent.index])]
+        names = {"static": "an obstacle", "mover": "a mover", "robot": "another robot"}
+        return " and ".join(names[k] for k in kinds) or "an obstacle"
+
+    def _settle(self) -> None:
+        """The episode's outcome from its robots': running while any robot runs."""
+        outcomes = [a.outcome for a in self.agents]
+        if "running" in outcomes:
+            return
+        if all(o == "reached_goal" for o in outcomes):
+            self.outcome = "reached_goal"
+        elif "timeout" in outcomes:
+            self.outcome = "timeout"
+        else:
+            self.outcome = "stalled"
 
     def close(self, outcome: str | None = None) -> None:
         """End the episode (idempotent): fix the outcome (``interrupted`` if it was still running) and
@@ -249,57 +402,95 @@ class Episode:
             return
         if outcome is not None or self.outcome == "running":
             self.outcome = outcome or "interrupted"
+            for agent in self.agents:
+                if agent.outcome == "running":
+                    agent.outcome = self.outcome
         self._wall = time.perf_counter() - self._t0
         self._closed = True
         if self._recording:
-            self.recorder.end(self.result().as_dict(), self._final_events if self.outcome != "interrupted" else ())
+            final = [] if self.outcome == "interrupted" else [e for a in self.agents for e in a.final_events]
+            self.recorder.end(self.result().as_dict(), final)
 
     def result(self) -> EpisodeResult:
         """The episode's result so far (final once it has terminated, been truncated or closed)."""
-        c = self.controller.counters()
         wall = self._wall if self._closed else time.perf_counter() - self._t0
+        rows = [self._agent_result(a, wall) for a in self.agents]
+        if not self.world.multi_robot:
+            return rows[0]
+        kinds = {k: sum(getattr(r, k) for r in rows) for k in ("collisions", "contacts_static", "contacts_mover",
+                                                               "contacts_robot", "equilibria", "sources_injected")}
         return EpisodeResult(
-            world=self.world.name, controller=self.controller.name, seed=self.seed,
+            world=self.world.name, controller=self._controller_label(), seed=self.seed, robot=None,
             reached_goal=self.outcome == "reached_goal", outcome=self.outcome, steps=self.steps,
             max_steps=self.sim_params.max_steps, sim_time_s=round(self.steps * self.sim_params.dt_s, 9),
-            path_length_m=self.path_length_m, optimal_length_m=None, collisions=self.sim.contacts,
-            min_clearance_m=self.min_clearance_m, equilibria=int(c.get("equilibria", 0)),
+            path_length_m=sum(r.path_length_m for r in rows), optimal_length_m=None,
+            min_clearance_m=min(r.min_clearance_m for r in rows), wall_time_s=wall, **kinds,
+            trajectory=rows[0].trajectory, events=list(self.events), params=dict(self.params), robots=rows)
+
+    def _agent_result(self, agent: _Agent, wall: float) -> EpisodeResult:
+        c = agent.controller.counters()
+        by_kind = self.sim.contacts_by_kind[agent.index]
+        outcome = agent.outcome if agent.outcome != "running" else self.outcome
+        return EpisodeResult(
+            world=self.world.name, controller=agent.controller.name, seed=self.seed, robot=agent.index,
+            reached_goal=outcome == "reached_goal", outcome=outcome, steps=agent.steps,
+            max_steps=self.sim_params.max_steps, sim_time_s=round(agent.steps * self.sim_params.dt_s, 9),
+            path_length_m=agent.path_length_m, optimal_length_m=None, collisions=int(by_kind.sum()),
+            contacts_static=int(by_kind[0]), contacts_mover=int(by_kind[1]), contacts_robot=int(by_kind[2]),
+            min_clearance_m=agent.min_clearance_m, equilibria=int(c.get("equilibria", 0)),
             sources_injected=int(c.get("sources_injected", 0)), wall_time_s=wall,
-            trajectory=self._traj[: self.steps + 1].copy(), events=list(self.events), params=dict(self.params))
+            trajectory=agent.traj[: agent.steps + 1].copy(), events=list(agent.events), params=dict(agent.params))
+
+    def _controller_label(self) -> str:
+        return "+".join(dict.fromkeys(a.controller.name for a in self.agents))
 
     @property
     def heading_rad(self) -> float:
         """The sensor's heading (rad, world frame): fixed for a 360-degree sensor, else along the motion."""
-        return self._heading
+        return self.agents[0].heading
 
     # -- the phases --------------------------------------------------------------------------------
-    def _observe(self, pos: np.ndarray) -> None:
-        """Check the end of the episode at ``pos``, then sense and map: the next observation."""
-        self._final_events: list[Event] = []
+    def _observe_all(self, agents: list[_Agent] | None = None) -> None:
+        """Check the end of the episode for the robots that moved, then let each sense and map."""
+        movers = self.sim.mover_positions() if self.world.movers else None
+        robots = (np.array([self.sim.robot_position(a.index) for a in self.agents]) if len(self.agents) > 1
+                  else None)
+        for agent in self.agents if agents is None else agents:
+            self._observe(agent, self.sim.robot_position(agent.index), movers, robots)
+
+    def _observe(self, agent: _Agent, pos: np.ndarray, movers: np.ndarray | None,
+                 robots: np.ndarray | None) -> None:
+        """Check the end of ``agent``'s task at ``pos``, then sense and map: its next observation."""
+        agent.final_events = []
         step = self.steps
-        vel = self.sim.velocity
-        self._clear = self._timed("physics", self.sim.clearance)
-        self.min_clearance_m = min(self.min_clearance_m, self._clear)
-        goal = self.task.goal
-        self._dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
+        k = agent.index
+        vel = self.sim.robot_velocity(k)
+        agent.clear = self._timed("physics", self.sim.clearance, 5.0, k)
+        agent.min_clearance_m = min(agent.min_clearance_m, agent.clear)
+        goal = agent.task.goal
+        agent.dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
         at = (float(pos[0]), float(pos[1]))
-        if self.outcome == "running":
-            if self._dist <= self.task.goal_tolerance_m:
-                self.outcome = "reached_goal"
-                self._final_events.append(Event("goal_reached", step, at, f"goal reached after {step} steps"))
+        if agent.outcome == "running":
+            who = f"robot {k}: " if self.world.multi_robot else ""
+            if agent.dist <= agent.task.goal_tolerance_m:
+                agent.outcome = "reached_goal"
+                agent.final_events.append(Event("goal_reached", step, at, f"{who}goal reached after {step} steps"))
             elif step >= self.sim_params.max_steps:
-                self.outcome = "timeout"
-                self._final_events.append(Event("timeout", step, at,
-                                                f"gave up: max_steps = {self.sim_params.max_steps} reached"))
+                agent.outcome = "timeout"
+                agent.final_events.append(Event("timeout", step, at,
+                                                f"{who}gave up: max_steps = {self.sim_params.max_steps} reached"))
         if step == 0:
-            self._traj[0] = pos
+            agent.traj[0] = pos
         speed = math.hypot(vel[0], vel[1])
         if self._turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
-            self._heading = math.atan2(vel[1], vel[0])
-        scan = self._sense(pos)
-        new_cells = self._map(scan)
-        self.obs = Observation(step=step, time_s=step * self.sim_params.dt_s, position=pos, velocity=vel, scan=scan,
-                               grid=self.grid, new_cells=new_cells)
+            agent.heading = math.atan2(vel[1], vel[0])
+        moving = (moving_shapes(self.world, movers if movers is not None else np.empty((0, 2)),
+                                robots if robots is not None else pos[None, :], k) if self._dynamic else None)
+        scan = self._sense(agent, pos, moving)
+        new_cells = self._map(agent, scan)
+        agent.obs = Observation(step=step, time_s=step * self.sim_params.dt_s, position=pos, velocity=vel, scan=scan,
+                                grid=agent.grid, new_cells=new_cells)
+        agent.movers = movers
 
     def _timed(self, phase: str, fn: Callable[..., Any], *args: Any) -> Any:
         """``fn(*args)``, its wall time charged to ``phase`` when the episode has a timer."""
@@ -310,24 +501,26 @@ class Episode:
         self.timer.add(phase, time.perf_counter() - t0)
         return out
 
-    def _sense(self, pos: np.ndarray) -> Scan:
-        return self._timed("sensing", self._sensor.scan, pos, self._heading, self._noise_rng)
+    def _sense(self, agent: _Agent, pos: np.ndarray, moving: Any) -> Scan:
+        return self._timed("sensing", agent.sensor.scan, pos, agent.heading, agent.noise_rng, moving)
 
-    def _map(self, scan: Scan) -> int:
-        return self._timed("mapping", self.grid.integrate, scan)
+    def _map(self, agent: _Agent, scan: Scan) -> int:
+        return self._timed("mapping", agent.grid.integrate, scan)
 
-    def _control(self, obs: Observation) -> tuple[Command, ControlTrace]:
-        return self._timed("control", self.controller.act, obs)
+    def _control(self, agent: _Agent, obs: Observation) -> tuple[Command, ControlTrace]:
+        return self._timed("control", agent.controller.act, obs)
 
     def _physics(self, force: np.ndarray) -> None:
         self._timed("physics", self.sim.step, force)
 
-    def _record(self, obs: Observation, cmd: Command, trace: ControlTrace | None, events: list[Event]) -> None:
-        self._timed("record", self._log_step, obs, cmd, trace, events)
+    def _record(self, agent: _Agent, obs: Observation, cmd: Command, trace: ControlTrace | None,
+                events: list[Event]) -> None:
+        self._timed("record", self._log_step, agent, obs, cmd, trace, events)
 
-    def _log_step(self, obs: Observation, cmd: Command, trace: ControlTrace | None, events: list[Event]) -> None:
-        rec = self.recorder
-        grid_changed = obs.new_cells > 0
+    def _log_step(self, agent: _Agent, obs: Observation, cmd: Command, trace: ControlTrace | None,
+                  events: list[Event]) -> None:
+        rec = self._sinks[agent.index]
+        grid_changed = obs.new_cells > 0 or agent.grid.removed > 0
         if trace is None:  # the caller's own force: no field of ours explains it
             zero = np.zeros(2)
             trace = ControlTrace(f_att=zero, f_rep=zero, f_src=zero, f_total=np.asarray(cmd.force, dtype=float),
@@ -335,11 +528,12 @@ class Episode:
             fimg = None
         else:
             wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
-            fimg = self.controller.field_image(obs) if wants else None
+            fimg = agent.controller.field_image(obs) if wants else None
         rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
                                 scan=obs.scan, command=cmd, trace=dataclasses.replace(trace, events=tuple(events)),
-                                distance_to_goal_m=self._dist, true_clearance_m=self._clear,
-                                contacts=self.sim.contacts, grid=self.grid, grid_changed=grid_changed, field=fimg))
+                                distance_to_goal_m=agent.dist, true_clearance_m=agent.clear,
+                                contacts=self.sim.robot_contacts(agent.index), grid=agent.grid,
+                                grid_changed=grid_changed, field=fimg, movers=agent.movers))
 
 
 def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, seed: int = 0,

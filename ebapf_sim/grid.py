@@ -2,7 +2,11 @@
 
 Cell ``(iy, ix)`` covers ``x in [x0 + ix*cell, x0 + (ix+1)*cell)``, ``y in [y0 + iy*cell, ...)``;
 the array is row-major with ``iy`` (world y) increasing with the row index. A cell is 1 once a
-beam has ended in it; unknown cells count as free. Cells are only ever added.
+beam has ended in it; unknown cells count as free. A hits-only grid (``forget=False``, static worlds)
+only ever adds cells. A forgetting grid (``forget=True``) also clears the known cells that a beam
+crossed before its end (less :data:`CARVE_MARGIN_CELLS` cells): what moved away is forgotten, while
+static walls stay known because beams keep ending on them (the cells a scan hits are marked after
+its beams have carved, so they are always known after :meth:`~OccupancyGrid.integrate`).
 
 The straight-line probe of the known map (:meth:`OccupancyGrid.line_clearance`) measures distances
 to occupied cell *centres*, the points the potential field's repulsion is computed from.
@@ -17,10 +21,17 @@ import numpy as np
 from ebapf_sim.sensors import Scan
 
 
-class OccupancyGrid:
-    """Hits-only occupancy grid over the world bounds."""
+CARVE_MARGIN_CELLS = 1.0
+"""A beam clears cells only up to this many cells short of its end (the wall it hit keeps its cells)."""
 
-    def __init__(self, bounds: tuple[float, float, float, float], cell_m: float):
+CARVE_STEP_CELLS = 0.25
+"""Beams are sampled every this many cells when carving (a cell clipped by less is kept)."""
+
+
+class OccupancyGrid:
+    """Occupancy grid over the world bounds: hits-only, or forgetting what beams see through."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], cell_m: float, *, forget: bool = False):
         if not cell_m > 0.0:
             raise ValueError("cell must be > 0")
         self.x0, self.y0 = float(bounds[0]), float(bounds[1])
@@ -35,6 +46,12 @@ class OccupancyGrid:
         self.n_occupied = 0
         self.version = 0
         self.bbox: tuple[int, int, int, int] | None = None  # (iy0, iy1, ix0, ix1) of occupied cells, exclusive ends
+        self.forget = bool(forget)
+        self.removed = 0  # cells cleared by the last integrate()
+        self.removed_centers = np.empty((0, 2))
+        # forgetting grid: flat cell -> its row in _pts (-1: free), so that a cleared cell leaves _pts
+        self._slot = np.full(self.nx * self.ny, -1, dtype=np.int64) if self.forget else None
+        self._cell_of_slot = np.empty(256, dtype=np.int64) if self.forget else None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -42,7 +59,8 @@ class OccupancyGrid:
 
     @property
     def occupied_centers(self) -> np.ndarray:
-        """World coordinates of every occupied cell centre, in order of discovery."""
+        """World coordinates of every occupied cell centre: in order of discovery for a hits-only grid;
+        for a forgetting grid the cells added by the last :meth:`integrate` are still the last ones."""
         return self._pts[: self.n_occupied]
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -58,7 +76,10 @@ class OccupancyGrid:
                          self.y0 + (np.asarray(iy) + 0.5) * self.cell_m], axis=-1)
 
     def integrate(self, scan: Scan) -> int:
-        """Mark the cells where beams ended on an obstacle. Returns how many cells are new."""
+        """Mark the cells where beams ended on an obstacle (a forgetting grid first clears the cells the
+        beams crossed). Returns how many cells are new; :attr:`removed` says how many were cleared."""
+        if self.forget:
+            self._carve(scan)
         pts = scan.points[scan.hit]
         if pts.shape[0] == 0:
             return 0
@@ -71,6 +92,8 @@ class OccupancyGrid:
         flat = np.unique(flat[fresh])
         self._flat[flat] = True
         iy, ix = np.divmod(flat, self.nx)
+        if self._slot is not None:
+            self._track(flat)
         self._append(self.center(ix, iy))
         lo_y, hi_y, lo_x, hi_x = int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1
         if self.bbox is not None:
@@ -79,6 +102,61 @@ class OccupancyGrid:
         self.bbox = (lo_y, hi_y, lo_x, hi_x)
         self.version += 1
         return int(flat.shape[0])
+
+    def _carve(self, scan: Scan) -> None:
+        """Clear the known cells each beam crossed short of its end (swap-removing them from ``_pts``)."""
+        self.removed = 0
+        if self.n_occupied == 0:
+            self.removed_centers = np.empty((0, 2))
+            return
+        reach = scan.ranges - CARVE_MARGIN_CELLS * self.cell_m
+        step = CARVE_STEP_CELLS * self.cell_m
+        n = int(max(0.0, float(reach.max())) // step) + 1
+        s = np.arange(n) * step
+        keep = s[None, :] <= reach[:, None]
+        if not keep.any():
+            self.removed_centers = np.empty((0, 2))
+            return
+        dirs = scan.points - scan.origin
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = dirs / np.maximum(scan.ranges, 1e-12)[:, None]
+        inv = 1.0 / self.cell_m
+        ox, oy = (scan.origin[0] - self.x0) * inv, (scan.origin[1] - self.y0) * inv
+        ix = (ox + unit[:, :1] * (s * inv))[keep].astype(np.intp)
+        iy = (oy + unit[:, 1:] * (s * inv))[keep].astype(np.intp)
+        inside = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        flat = iy[inside] * self.nx + ix[inside]
+        flat = flat[self._flat[flat]]
+        if flat.shape[0] == 0:
+            self.removed_centers = np.empty((0, 2))
+            return
+        flat = np.unique(flat)
+        self._flat[flat] = False
+        riy, rix = np.divmod(flat, self.nx)
+        self.removed_centers = self.center(rix, riy)
+        slot, cell_of = self._slot, self._cell_of_slot
+        for cell in flat.tolist():  # swap-remove: the last row moves into the freed one
+            row = int(slot[cell])
+            last = self.n_occupied - 1
+            if row != last:
+                moved = int(cell_of[last])
+                self._pts[row] = self._pts[last]
+                cell_of[row] = moved
+                slot[moved] = row
+            slot[cell] = -1
+            self.n_occupied = last
+        self.removed = int(flat.shape[0])
+        self.version += 1
+
+    def _track(self, flat: np.ndarray) -> None:
+        """Record the rows the new cells ``flat`` will take in ``_pts``."""
+        n0, n = self.n_occupied, flat.shape[0]
+        if n0 + n > self._cell_of_slot.shape[0]:
+            grown = np.empty(max(2 * self._cell_of_slot.shape[0], n0 + n), dtype=np.int64)
+            grown[:n0] = self._cell_of_slot[:n0]
+            self._cell_of_slot = grown
+        self._cell_of_slot[n0:n0 + n] = flat
+        self._slot[flat] = np.arange(n0, n0 + n)
 
     def mark_points(self, points: np.ndarray) -> int:
         """Mark arbitrary world points as occupied (tests and tools)."""

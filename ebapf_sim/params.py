@@ -19,6 +19,9 @@ MIN_BUDGET_STEPS = 4000
 BUDGET_PERIMETERS = 2.0
 """The automatic budget lets the robot travel this many times the world's perimeter at its top speed."""
 
+MAP_FORGET = ("auto", "on", "off")
+"""The values of ``SimParams.map_forget``."""
+
 CELL_PER_RADIUS = 0.4
 """The automatic occupancy-grid cell is this fraction of the robot radius (0.1 m for the 0.25 m robot)."""
 
@@ -35,12 +38,18 @@ class SimParams:
         max_steps: control steps before the episode times out; 0 means automatic: enough to travel
             ``BUDGET_PERIMETERS`` times the world's perimeter at the robot's top speed, and at least
             ``MIN_BUDGET_STEPS`` (4000 on a 20 m world, 40,960 on a 256 m map).
+        map_forget: whether the robots' maps forget what their beams see through (``on``), keep every
+            hit (``off``: the paper's hits-only map), or ``auto``: forget in a world where something
+            moves (movers, other robots), keep every hit in a static one. It is the deployment's
+            setting, as a robot's costmap is configured for where it runs; the paper's results on
+            static worlds are those of the hits-only map.
     """
 
     dt_s: float = 0.05
     substeps: int = 2
     cell_m: float = 0.0
     max_steps: int = 0
+    map_forget: str = "auto"
 
     def __post_init__(self) -> None:
         require_positive(self, ("dt_s",))
@@ -50,6 +59,12 @@ class SimParams:
             raise ValueError("substeps: must be an integer >= 1")
         if self.max_steps < 0:
             raise ValueError("max_steps: must be an integer >= 1 (or 0: automatic)")
+        if self.map_forget not in MAP_FORGET:
+            raise ValueError(f"map_forget: expected one of {', '.join(MAP_FORGET)}, got {self.map_forget!r}")
+
+    def forgets(self, world: WorldSpec) -> bool:
+        """Whether the maps forget in ``world`` (see ``map_forget``)."""
+        return self.map_forget == "on" or (self.map_forget == "auto" and world.dynamic)
 
     def resolved(self, world: WorldSpec) -> SimParams:
         """These parameters with the automatic values (0) replaced by what they are for ``world``."""
@@ -87,6 +102,9 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
     sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
     coerced = {}
     for k, v in sim_kw.items():
+        if k == "map_forget":
+            coerced[k] = str(v).lower() if isinstance(v, str) else ("on" if v is True else "off" if v is False else v)
+            continue
         typ = int if k in ("substeps", "max_steps") else float
         ok = isinstance(v, str) or (isinstance(v, int | float) and not isinstance(v, bool)
                                     and (typ is float or float(v).is_integer()))
@@ -101,6 +119,24 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
     except ValueError as exc:
         raise ParamError(str(exc)) from None
     return sim, make_params(controller, merged)
+
+
+def fleet_params(controllers: list[str], overrides: Mapping[str, Any] | None,
+                 world: WorldSpec) -> tuple[SimParams, list[Any]]:
+    """:func:`split_params` for a fleet whose robots run ``controllers`` (one name per robot).
+
+    Each override goes to the controllers that have it (and to the simulation); a key that no
+    controller of the fleet (nor the simulation) has is an error, as for one robot.
+    """
+    given = canonical_params(overrides)
+    distinct = list(dict.fromkeys(controllers))
+    owned: dict[str, set[str]] = {n: set(param_names(controller_class(n).Params)) | set(SIM_KEYS) for n in distinct}
+    for key in given:
+        if not any(key in keys for keys in owned.values()):
+            split_params(distinct[0], {key: given[key]}, world)  # raises the usual one-line error
+    per_name = {n: split_params(n, {k: v for k, v in given.items() if k in owned[n]}, world) for n in distinct}
+    sim = per_name[distinct[0]][0]
+    return sim, [per_name[n][1] for n in controllers]
 
 
 def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:

@@ -3,10 +3,16 @@
 Static obstacles are chains of zero-radius segments along every ring of each polygon, its outer
 ring and each hole (``WorldSpec.edges``), so concave polygons and walled rooms behave exactly as
 drawn (pymunk's ``Poly`` would take their convex hull and fill the holes), plus the four border
-walls. The robot is a dynamic disc with infinite moment (it does not spin), no gravity, no damping.
-One control step is ``substeps`` fixed pymunk steps; the controller's force is applied on every
-substep and the velocity is clamped to the robot's ``max_speed`` after each substep, so that it
+walls. Each robot is a dynamic disc with infinite moment (it does not spin), no gravity, no damping.
+Movers are kinematic bodies (a circle, or a chain of segments around a polygon) whose velocity is set
+once per control step so that they reach their path position at the end of the step exactly (they are
+snapped there), i.e. they move along the chord between two control instants.
+One control step is ``substeps`` fixed pymunk steps; the controllers' forces are applied on every
+substep and each robot's velocity is clamped to its ``max_speed`` after each substep, so that it
 moves far less than its radius per substep and can never tunnel through a wall.
+
+Contacts are counted per robot and per kind of thing touched (``static``, ``mover``, ``robot``): a
+contact is the start of touching something of that kind after touching nothing of it.
 """
 
 from __future__ import annotations
@@ -22,59 +28,111 @@ ROBOT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
 _ROBOT_TYPE = 1
 _OBSTACLE_TYPE = 2
+_MOVER_TYPE = 3
+CONTACT_KINDS = ("static", "mover", "robot")
+_KIND_OF_TYPE = {_OBSTACLE_TYPE: 0, _MOVER_TYPE: 1, _ROBOT_TYPE: 2}
 
 
 class Simulation:
-    """A pymunk space holding the world's static geometry and the robot."""
+    """A pymunk space holding the world's static geometry, its movers and its robots.
+
+    Robot ``k`` is ``world.agents[k]``; the single-robot accessors (``position``, ``velocity``,
+    ``contacts``, ``clearance()``) are robot 0's.
+    """
 
     def __init__(self, world: WorldSpec, *, dt: float, substeps: int):
         self.world = world
         self.substeps = int(substeps)
+        self.dt = float(dt)
         self.h = dt / self.substeps
-        r = world.robot
         self.check_step(world, dt=dt, substeps=substeps)
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.damping = 1.0
         static = self.space.static_body
-        shapes = []
-        for a, b in world.edges():
-            seg = pymunk.Segment(static, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), 0.0)
-            seg.friction = 0.0
-            seg.elasticity = 0.0
-            seg.collision_type = _OBSTACLE_TYPE
-            seg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
-            shapes.append(seg)
+        shapes = [_segment(static, a, b, _OBSTACLE_TYPE) for a, b in world.edges()]
         self.space.add(*shapes)
-        self.body = pymunk.Body(r.mass_kg, math.inf)
-        self.body.position = (float(r.start[0]), float(r.start[1]))
-        self._vmax = r.max_speed_mps
-        self.shape = pymunk.Circle(self.body, r.radius_m)
-        self.shape.friction = 0.0
-        self.shape.elasticity = 0.0
-        self.shape.collision_type = _ROBOT_TYPE
-        self.shape.filter = pymunk.ShapeFilter(categories=ROBOT_CATEGORY)
-        self.space.add(self.body, self.shape)
-        self.contacts = 0
-        self._touching = 0
+        self.time_s = 0.0
+        self._mover_bodies: list[pymunk.Body] = []
+        for mover in world.movers:
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = mover.position(0.0)
+            if mover.kind == "circle":
+                parts = [pymunk.Circle(body, mover.radius_m)]
+                parts[0].collision_type = _MOVER_TYPE
+                parts[0].friction = parts[0].elasticity = 0.0
+                parts[0].filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+            else:
+                ring = np.asarray(mover.vertices, dtype=float)
+                parts = [_segment(body, a, b, _MOVER_TYPE) for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)]
+            self.space.add(body, *parts)
+            self._mover_bodies.append(body)
+        self.bodies: list[pymunk.Body] = []
+        self.shapes: list[pymunk.Circle] = []
+        self._robot_of: dict[pymunk.Shape, int] = {}
+        for k, agent in enumerate(world.agents):
+            r = agent.robot
+            body = pymunk.Body(r.mass_kg, math.inf)
+            body.position = (float(r.start[0]), float(r.start[1]))
+            shape = pymunk.Circle(body, r.radius_m)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.collision_type = _ROBOT_TYPE
+            shape.filter = pymunk.ShapeFilter(group=k + 1, categories=ROBOT_CATEGORY)
+            self.space.add(body, shape)
+            self.bodies.append(body)
+            self.shapes.append(shape)
+            self._robot_of[shape] = k
+        self.body, self.shape = self.bodies[0], self.shapes[0]
+        n = len(self.bodies)
+        self._vmax = [a.robot.max_speed_mps for a in world.agents]
+        self._max_f = [a.robot.max_force_n for a in world.agents]
+        self._radius = [a.robot.radius_m for a in world.agents]
+        self.contacts_by_kind = np.zeros((n, 3), dtype=np.int64)
+        self._touching_kind = np.zeros((n, 3), dtype=np.int64)
 
         def begin(arbiter, space, data) -> None:
-            self._touching += 1
-            if self._touching == 1:
-                self.contacts += 1
+            self._touch(arbiter, +1)
 
         def separate(arbiter, space, data) -> None:
-            self._touching = max(0, self._touching - 1)
+            self._touch(arbiter, -1)
 
-        self.space.on_collision(_ROBOT_TYPE, _OBSTACLE_TYPE, begin=begin, separate=separate)
-        self._query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ ROBOT_CATEGORY)
-        self._max_f = r.max_force_n
+        for other in (_OBSTACLE_TYPE, _MOVER_TYPE, _ROBOT_TYPE):
+            self.space.on_collision(_ROBOT_TYPE, other, begin=begin, separate=separate)
+        self._query_filters = [pymunk.ShapeFilter(group=k + 1) for k in range(n)]
+
+    def _touch(self, arbiter, delta: int) -> None:
+        a, b = arbiter.shapes
+        for me, other in ((a, b), (b, a)):
+            k = self._robot_of.get(me)
+            if k is None:
+                continue
+            kind = _KIND_OF_TYPE[other.collision_type]
+            before = self._touching_kind[k, kind]
+            now = max(0, before + delta)
+            self._touching_kind[k, kind] = now
+            if before == 0 and now == 1:
+                self.contacts_by_kind[k, kind] += 1
 
     @staticmethod
     def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
-        """Raise ``ValueError`` if the robot could move more than its radius in one substep."""
-        if world.robot.max_speed_mps * dt / int(substeps) >= world.robot.radius_m:
-            raise ValueError("dt_s/substeps too large: the robot could move more than its radius per substep")
+        """Raise ``ValueError`` if a robot could move more than its radius in one substep."""
+        for agent in world.agents:
+            if agent.robot.max_speed_mps * dt / int(substeps) >= agent.robot.radius_m:
+                raise ValueError("dt_s/substeps too large: the robot could move more than its radius per substep")
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.bodies)
+
+    @property
+    def contacts(self) -> int:
+        """Robot 0's contacts, of every kind."""
+        return int(self.contacts_by_kind[0].sum())
+
+    def robot_contacts(self, k: int) -> int:
+        """Robot ``k``'s contacts, of every kind."""
+        return int(self.contacts_by_kind[k].sum())
 
     @property
     def position(self) -> np.ndarray:
@@ -86,38 +144,89 @@ class Simulation:
         v = self.body.velocity
         return np.array([v.x, v.y])
 
+    def robot_position(self, k: int) -> np.ndarray:
+        p = self.bodies[k].position
+        return np.array([p.x, p.y])
+
+    def robot_velocity(self, k: int) -> np.ndarray:
+        v = self.bodies[k].velocity
+        return np.array([v.x, v.y])
+
+    def mover_positions(self) -> np.ndarray:
+        """``(M, 2)`` reference points of the movers now (exactly their path positions at :attr:`time_s`)."""
+        return np.array([[b.position.x, b.position.y] for b in self._mover_bodies]).reshape(-1, 2)
+
     def step(self, force: np.ndarray) -> None:
-        """Advance one control period with ``force`` (N, world frame), clipped to ``max_force``."""
-        fx, fy = float(force[0]), float(force[1])
-        n = math.hypot(fx, fy)
-        if n > self._max_f:
-            fx, fy = fx * self._max_f / n, fy * self._max_f / n
-        body, space, h, vmax = self.body, self.space, self.h, self._vmax
-        for _ in range(self.substeps):
-            body.force = (fx, fy)
-            space.step(h)
-            v = body.velocity
-            if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
-                body.velocity = v * (vmax / v.length)
+        """Advance one control period with ``force`` (N, world frame): ``(2,)`` for robot 0 alone, or
+        ``(n_robots, 2)``; each robot's force is clipped to its ``max_force``."""
+        forces = np.asarray(force, dtype=float).reshape(-1, 2)
+        clipped = []
+        for k in range(forces.shape[0]):
+            fx, fy = float(forces[k, 0]), float(forces[k, 1])
+            n = math.hypot(fx, fy)
+            cap = self._max_f[k]
+            if n > cap:
+                fx, fy = fx * cap / n, fy * cap / n
+            clipped.append((fx, fy))
+        t_next = self.time_s + self.dt
+        targets = []
+        for mover, body in zip(self.world.movers, self._mover_bodies, strict=True):
+            target = mover.position(t_next)
+            p = body.position
+            body.velocity = ((target[0] - p.x) / self.dt, (target[1] - p.y) / self.dt)
+            targets.append(target)
+        space, h = self.space, self.h
+        if len(clipped) == 1 and len(self.bodies) == 1:
+            body, vmax = self.body, self._vmax[0]
+            fx, fy = clipped[0]
+            for _ in range(self.substeps):
+                body.force = (fx, fy)
+                space.step(h)
+                v = body.velocity
+                if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
+                    body.velocity = v * (vmax / v.length)
+        else:
+            pairs = list(zip(self.bodies, clipped, self._vmax, strict=True))
+            for _ in range(self.substeps):
+                for body, f, _vm in pairs:
+                    body.force = f
+                space.step(h)
+                for body, _f, vmax in pairs:
+                    v = body.velocity
+                    if v.x * v.x + v.y * v.y > vmax * vmax:
+                        body.velocity = v * (vmax / v.length)
+        for body, target in zip(self._mover_bodies, targets, strict=True):
+            body.position = target
+        self.time_s = t_next
 
     @property
     def touching(self) -> bool:
-        """Whether the robot is in contact with an obstacle right now."""
-        return self._touching > 0
+        """Whether robot 0 is in contact with anything right now."""
+        return bool(self._touching_kind[0].any())
 
-    def clearance(self, max_distance: float = 5.0) -> float:
-        """True distance from the robot's disc to the nearest obstacle or wall (negative if overlapping)."""
-        p = self.body.position
-        info = self.space.point_query_nearest((p.x, p.y), max_distance, self._query_filter)
+    def clearance(self, max_distance: float = 5.0, k: int = 0) -> float:
+        """True distance from robot ``k``'s disc to the nearest obstacle, wall, mover or other robot
+        (negative if overlapping)."""
+        p = self.bodies[k].position
+        info = self.space.point_query_nearest((p.x, p.y), max_distance, self._query_filters[k])
         if info is None:
             return max_distance
-        return info.distance - self.world.robot.radius_m
+        return info.distance - self._radius[k]
 
     def raycast(self, origin: np.ndarray, end: np.ndarray) -> tuple[float, np.ndarray] | None:
-        """First static hit on the segment ``origin -> end`` (a pymunk oracle for the sensor)."""
+        """First hit of anything but robot 0 on the segment ``origin -> end`` (a pymunk oracle for the sensor)."""
         info = self.space.segment_query_first((float(origin[0]), float(origin[1])),
-                                              (float(end[0]), float(end[1])), 0.0, self._query_filter)
+                                              (float(end[0]), float(end[1])), 0.0, self._query_filters[0])
         if info is None:
             return None
         pt = np.array([info.point.x, info.point.y])
         return float(np.hypot(*(pt - origin))), pt
+
+
+def _segment(body: pymunk.Body, a, b, collision_type: int) -> pymunk.Segment:
+    seg = pymunk.Segment(body, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), 0.0)
+    seg.friction = 0.0
+    seg.elasticity = 0.0
+    seg.collision_type = collision_type
+    seg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+    return seg

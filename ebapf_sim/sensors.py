@@ -7,12 +7,17 @@ inclusive, ``fov/(N-1)`` apart, centred on the heading.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ebapf_sim.geometry import EdgeIndex, wrap_angle
+
+if TYPE_CHECKING:
+    from ebapf_sim.moving import MovingShapes
 
 
 def beam_angles(rays: int, fov_deg: float) -> np.ndarray:
@@ -49,7 +54,8 @@ class Scan:
 class RangeSensor:
     """``N`` rays over a field of view, cast against the world's static edges.
 
-    The rays never see the robot itself (only static edges are cast against). Range noise,
+    The rays never see the robot itself (static edges are cast against, plus the moving shapes
+    :meth:`scan` is given: the movers and the other robots). Range noise,
     if any, is Gaussian with ``noise_std_m``, drawn from the generator passed to ``scan``,
     applied to hits only and clipped to ``[0, range_m]``.
     """
@@ -64,8 +70,10 @@ class RangeSensor:
         self._beam_cache: tuple | None = None
         self.index = EdgeIndex(edges, reach_m=self.range_m, bounds=bounds)
 
-    def scan(self, origin: np.ndarray, heading_rad: float, rng: np.random.Generator | None = None) -> Scan:
-        """Cast all beams from ``origin`` with the sensor pointing at ``heading_rad``."""
+    def scan(self, origin: np.ndarray, heading_rad: float, rng: np.random.Generator | None = None,
+             moving: MovingShapes | None = None) -> Scan:
+        """Cast all beams from ``origin`` with the sensor pointing at ``heading_rad`` (and against the
+        ``moving`` shapes of this instant, if any)."""
         angles, dirs, order, sorted_angles, ext = self._beams(heading_rad)
         if order is None:
             ranges, hit = self.index.cast(origin, dirs, self.range_m, sorted_angles, ext)
@@ -73,11 +81,19 @@ class RangeSensor:
             r_s, h_s = self.index.cast(origin, dirs[order], self.range_m, sorted_angles, ext)
             ranges, hit = np.empty_like(r_s), np.empty_like(h_s)
             ranges[order], hit[order] = r_s, h_s
+        if moving is not None:
+            ranges, hit = moving.cast(origin, dirs, ranges, hit)
         if self.noise_std_m > 0.0 and rng is not None:
             noisy = ranges + rng.normal(0.0, self.noise_std_m, ranges.shape[0])
             ranges = np.where(hit, np.clip(noisy, 0.0, self.range_m), ranges)
         points = origin + dirs * ranges[:, None]
         return Scan(origin=origin, angles=angles, ranges=ranges, hit=hit, points=points)
+
+    def clone(self) -> RangeSensor:
+        """A sensor like this one that shares its (read-only) edge index."""
+        twin = copy.copy(self)
+        twin._beam_cache = None
+        return twin
 
     def _beams(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
         """World-frame beam angles and directions for a heading, and their ascending order (cached)."""

@@ -165,6 +165,8 @@ class StepRecord:
     grid: OccupancyGrid
     grid_changed: bool
     field: FieldImage | None = None
+    movers: np.ndarray | None = None
+    """The movers' reference points ``(M, 2)`` at this step (``None``: the world has none)."""
 
 
 @runtime_checkable
@@ -203,6 +205,11 @@ class Recorder(Protocol):
 
     def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None: ...
 
+    def robot(self, k: int) -> Recorder:
+        """Robot ``k``'s sink in a ``[[robots]]`` world (its ``wants_field``/``log_step`` are called;
+        ``begin``/``end`` only on this recorder)."""
+        ...
+
 
 class NullRecorder:
     """Records nothing (the default): costs one method call per step."""
@@ -218,3 +225,6 @@ class NullRecorder:
 
     def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None:
         return None
+
+    def robot(self, k: int) -> NullRecorder:
+        return self

@@ -62,8 +62,8 @@ def test_controllers():
 
 
 def sweep(tasks, **kw):
-    with bench.open_sweep(tasks, **kw) as rows:
-        return sorted(rows, key=bench.row_key)
+    with bench.open_sweep(tasks, **kw) as per_task:
+        return sorted((row for rows in per_task for row in rows), key=bench.row_key)
 
 
 # --- statistics ----------------------------------------------------------------------------------------

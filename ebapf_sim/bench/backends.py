@@ -30,24 +30,30 @@ THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", 
 """Environment of worker processes: one thread per library, since the episodes themselves run in parallel."""
 
 
-def run_task(task: Task, recorder: Recorder | None = None) -> dict[str, Any]:
-    """Run one task's episode and return its row; an exception becomes an error row.
+def run_task(task: Task, recorder: Recorder | None = None) -> list[dict[str, Any]]:
+    """Run one task's episode and return its rows, one per robot; an exception becomes one error row.
 
     Args:
         task: what to run.
         recorder: an optional sink for the episode's steps (in-process runs only).
 
     Returns:
-        The row (:data:`~ebapf_sim.bench.plan.ROW_FIELDS`). ``KeyboardInterrupt`` is not caught.
+        The rows (:data:`~ebapf_sim.bench.plan.ROW_FIELDS`), by robot. A row's ``controller`` is the
+        task's (the sweep's), even for a robot whose world names its own. ``KeyboardInterrupt`` is
+        not caught.
     """
     try:
         res = run_episode(task.world, task.controller, seed=task.seed, params=dict(task.overrides),
                           recorder=recorder)
     except Exception as exc:  # one crashing episode must not stop a sweep
-        return error_row(task, exc)
-    row = res.as_dict()
-    row.update(controller=task.controller, optimal_length_m=task.optimal_length_m, params=task.params, error=None)
-    return row
+        return [error_row(task, exc)]
+    rows = []
+    for r in res.rows():
+        row = r.as_dict()
+        row.update(controller=task.controller, optimal_length_m=task.optimal_for(r.robot or 0), params=task.params,
+                   error=None)
+        rows.append(row)
+    return rows
 
 
 def error_row(task: Task, exc: BaseException) -> dict[str, Any]:
@@ -71,9 +77,10 @@ def run_serial(tasks: Sequence[Task], *, recorder_for: Callable[[Task], Recorder
     """
     rows = []
     for t in tasks:
-        rows.append(run_task(t, recorder_for(t) if recorder_for is not None else None))
-        if on_row is not None:
-            on_row(rows[-1])
+        for row in run_task(t, recorder_for(t) if recorder_for is not None else None):
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
     return rows
 
 
@@ -98,8 +105,9 @@ def check_backend(backend: str, address: str | None = None) -> None:
 
 @contextlib.contextmanager
 def open_sweep(tasks: Sequence[Task], *, workers: int = 1, backend: str = "local",
-               address: str | None = None) -> Iterator[Iterator[dict[str, Any]]]:
-    """Start running ``tasks``; yield an iterator over their rows in order of completion.
+               address: str | None = None) -> Iterator[Iterator[list[dict[str, Any]]]]:
+    """Start running ``tasks``; yield an iterator over their rows (a list per task, one row per robot)
+    in order of completion.
 
     Every task is submitted on entry (worker processes are forked, or Ray started, before the
     caller starts anything else, such as a progress bar's thread). On exit, also by an exception
@@ -164,7 +172,7 @@ class _PoolSweep:
             t = self.pending.popleft()
             self.inflight[self.pool.submit(run_task, t)] = t
 
-    def rows(self) -> Iterator[dict[str, Any]]:
+    def rows(self) -> Iterator[list[dict[str, Any]]]:
         """Rows in order of completion."""
         while self.inflight:
             done, _ = wait(self.inflight, return_when=FIRST_COMPLETED)
@@ -184,12 +192,12 @@ class _PoolSweep:
                 self.pool = self._new_pool(self.workers)
             self._fill()
 
-    def _isolated(self, task: Task) -> dict[str, Any]:
+    def _isolated(self, task: Task) -> list[dict[str, Any]]:
         self.pool = self._new_pool(1)
         try:
             return self.pool.submit(run_task, task).result()
         except BrokenProcessPool:
-            return error_row(task, RuntimeError("the worker process died while running this episode"))
+            return [error_row(task, RuntimeError("the worker process died while running this episode"))]
         finally:
             self.pool.shutdown(wait=True)
 
@@ -214,7 +222,7 @@ class _PoolSweep:
 
 
 @contextlib.contextmanager
-def _pool_sweep(tasks: Sequence[Task], workers: int) -> Iterator[Iterator[dict[str, Any]]]:
+def _pool_sweep(tasks: Sequence[Task], workers: int) -> Iterator[Iterator[list[dict[str, Any]]]]:
     sweep = _PoolSweep(tasks, workers)
     rows = sweep.rows()
     try:
@@ -229,7 +237,7 @@ def _pool_sweep(tasks: Sequence[Task], workers: int) -> Iterator[Iterator[dict[s
 
 
 @contextlib.contextmanager
-def _ray_sweep(tasks: Sequence[Task], workers: int, address: str | None) -> Iterator[Iterator[dict[str, Any]]]:
+def _ray_sweep(tasks: Sequence[Task], workers: int, address: str | None) -> Iterator[Iterator[list[dict[str, Any]]]]:
     import logging
 
     import ray
@@ -260,7 +268,7 @@ def _ray_sweep(tasks: Sequence[Task], workers: int, address: str | None) -> Iter
             ray.shutdown()
 
 
-def _ray_completed(ray: Any, refs: Mapping[Any, Task]) -> Iterator[dict[str, Any]]:
+def _ray_completed(ray: Any, refs: Mapping[Any, Task]) -> Iterator[list[dict[str, Any]]]:
     pending = list(refs)
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
@@ -268,4 +276,4 @@ def _ray_completed(ray: Any, refs: Mapping[Any, Task]) -> Iterator[dict[str, Any
             try:
                 yield ray.get(ref)
             except Exception as exc:  # a worker died or the task was lost: an error row
-                yield error_row(refs[ref], exc)
+                yield [error_row(refs[ref], exc)]

@@ -128,7 +128,9 @@ class Task:
         controller: registered controller name.
         seed: episode seed.
         overrides: canonical overrides (:func:`canonical_overrides`).
-        optimal_length_m: the world's optimal path length, computed once per world.
+        optimal_length_m: the world's optimal path length, computed once per world (robot 0's in a
+            ``[[robots]]`` world; each robot's is in ``robot_optimal_m``). The reference ignores movers
+            and the other robots: it is the shortest path among the static obstacles.
     """
 
     world: WorldSpec
@@ -136,6 +138,11 @@ class Task:
     seed: int
     overrides: tuple[tuple[str, Any], ...] = ()
     optimal_length_m: float | None = None
+    robot_optimal_m: tuple[float | None, ...] = ()
+
+    def optimal_for(self, robot: int) -> float | None:
+        """The optimal path length of robot ``robot``'s task."""
+        return self.robot_optimal_m[robot] if self.robot_optimal_m else self.optimal_length_m
 
     @property
     def params(self) -> str:
@@ -176,14 +183,24 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
             raise BenchError(f"two different worlds are named {w.name!r} ({by_name[w.name].source}, {w.source})")
     tasks: dict[tuple[str, str, int, str], Task] = {}
     for w in by_name.values():
-        opt = optimal_length(w) if optimal else None
+        per_robot = tuple(optimal_length(solo(w, k)) if optimal else None for k in range(len(w.agents)))
+        opt = per_robot[0]
         for c in controllers:
             for s in sets:
                 overrides = canonical_overrides(c, s, w)
                 for seed in seeds:
-                    t = Task(w, c, int(seed), overrides, opt)
+                    t = Task(w, c, int(seed), overrides, opt, per_robot if w.multi_robot else ())
                     tasks.setdefault(t.key, t)
     return list(tasks.values())
+
+
+def solo(world: WorldSpec, k: int) -> WorldSpec:
+    """The static world of robot ``k``'s task alone (no movers, no other robots): what the optimal
+    path is computed in."""
+    if not world.dynamic:
+        return world
+    agent = world.agents[k]
+    return dataclasses.replace(world, robot=agent.robot, goal=agent.goal, robots=(), movers=())
 
 
 def _anonymous(world: WorldSpec) -> WorldSpec:

@@ -114,7 +114,8 @@ class ResultWriter:
         self.close()
 
 
-_CSV_TYPES = {"seed": int, "steps": int, "max_steps": int, "collisions": int, "equilibria": int,
+_CSV_TYPES = {"seed": int, "robot": int, "steps": int, "max_steps": int, "collisions": int, "contacts_static": int,
+              "contacts_mover": int, "contacts_robot": int, "equilibria": int,
               "sources_injected": int, "sim_time_s": float, "path_length_m": float, "optimal_length_m": float,
               "min_clearance_m": float, "wall_time_s": float, "reached_goal": lambda s: s.lower() == "true"}
 
@@ -155,13 +156,18 @@ def row_key(row: Mapping[str, Any]) -> tuple[str, str, int, str]:
     return str(row["world"]), str(row["controller"]), int(row["seed"]), params_json(json.loads(row["params"] or "{}"))
 
 
+def robot_key(row: Mapping[str, Any]) -> tuple[str, str, int, str, int]:
+    """:func:`row_key` plus the row's robot (0 for a row written before robots had a column)."""
+    return (*row_key(row), int(row.get("robot") or 0))
+
+
 def finished_rows(csv_path: Path) -> list[Row]:
     """A previous sweep's finished rows (read only): their tasks need not run again.
 
     Error rows are left out (those episodes run again: the error may have been transient, or
-    fixed since), as are partial lines and duplicates (the last row of a key wins).
+    fixed since), as are partial lines and duplicates (the last row of a key and robot wins).
     """
-    return list({row_key(r): r for r in read_rows(csv_path) if not r.get("error")}.values())
+    return list({robot_key(r): r for r in read_rows(csv_path) if not r.get("error")}.values())
 
 
 def rewrite_results(csv_path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -240,20 +246,25 @@ def run_sweep(tasks: Sequence[Task], out: Path, *, resume: bool = False, force: 
     """
     check_sweep(out, backend=backend, address=address, resume=resume, force=force)
     order = {t.key: i for i, t in enumerate(tasks)}
+    robots = {t.key: len(t.world.agents) for t in tasks}
     kept = finished_rows(out) if resume else None
-    previous = [r for r in kept or [] if row_key(r) in order]
-    done = {row_key(r) for r in previous}
+    have: dict[tuple, int] = {}
+    for r in kept or []:
+        have[row_key(r)] = have.get(row_key(r), 0) + 1
+    done = {key for key, n in have.items() if key in order and n == robots[key]}  # every robot's row is there
+    previous = [r for r in kept or [] if row_key(r) in done]
     todo = [t for t in tasks if t.key not in done]
     rows: list[Row] = []
     with open_sweep(todo, workers=workers, backend=backend, address=address) as results:
         if kept is not None:
-            rewrite_results(out, kept)
+            rewrite_results(out, [r for r in kept if row_key(r) in done or row_key(r) not in order])
         with ResultWriter(out, append=kept is not None) as writer:
             if on_start is not None:
-                on_start(len(previous), len(todo))
-            for row in results:
-                writer.write(row)
-                rows.append(row)
-                if on_row is not None:
-                    on_row(row)
-    return sorted(previous + rows, key=lambda r: order[row_key(r)])
+                on_start(len(done), len(todo))
+            for task_rows in results:
+                for row in task_rows:
+                    writer.write(row)
+                    rows.append(row)
+                    if on_row is not None:
+                        on_row(row)
+    return sorted(previous + rows, key=lambda r: (order[row_key(r)], int(r.get("robot") or 0)))

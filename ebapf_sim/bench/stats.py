@@ -153,8 +153,44 @@ def summarize_group(world: str, controller: str, params: str, rows: Sequence[Map
         median_wall_s=median_or_none(r.get("wall_time_s") for r in done))
 
 
+def episode_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The rows with a fleet's per-robot rows (same world, controller, seed and params) merged into one
+    episode row: reached the goal if every robot did; contacts, equilibria, sources and path length
+    summed; steps the episode's (the last robot's); the smallest clearance; no optimal length."""
+    merged: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        merged.setdefault((r.get("world"), r.get("controller"), r.get("seed"), r.get("params")), []).append(r)
+    out: list[Mapping[str, Any]] = []
+    for group in merged.values():
+        if len(group) == 1:
+            out.append(group[0])
+            continue
+        first = dict(group[0])
+        if any(r.get("error") for r in group):
+            first["error"] = next(r["error"] for r in group if r.get("error"))
+            out.append(first)
+            continue
+
+        def total(key: str, rs: list[Mapping[str, Any]] = group) -> Any:
+            vals = [r.get(key) for r in rs]
+            return None if any(v is None for v in vals) else sum(vals)
+
+        first.update(robot=None, reached_goal=all(r.get("reached_goal") for r in group),
+                     steps=max(int(r.get("steps") or 0) for r in group), optimal_length_m=None,
+                     path_length_m=total("path_length_m"), collisions=total("collisions"),
+                     equilibria=total("equilibria"), sources_injected=total("sources_injected"),
+                     min_clearance_m=min((r["min_clearance_m"] for r in group if r.get("min_clearance_m") is not None),
+                                         default=None))
+        for key in ("contacts_static", "contacts_mover", "contacts_robot"):
+            first[key] = total(key)
+        out.append(first)
+    return out
+
+
 def summarize(rows: Iterable[Mapping[str, Any]]) -> list[GroupSummary]:
     """One :class:`GroupSummary` per (world, controller, params), in order of first appearance.
+
+    A fleet's episode counts once (:func:`episode_rows`): it succeeds when every robot reached its goal.
 
     Args:
         rows: result rows (each with ``world``, ``controller`` and ``params``).
@@ -163,6 +199,6 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[GroupSummary]:
         The summaries, one per group.
     """
     groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
-    for r in rows:
+    for r in episode_rows(rows):
         groups.setdefault((str(r["world"]), str(r["controller"]), str(r.get("params") or "{}")), []).append(r)
     return [summarize_group(w, c, p, rs) for (w, c, p), rs in groups.items()]

@@ -153,14 +153,16 @@ def progress(label: str, *, total: int | None = None, enabled: bool = True
 
 
 class RowCounter:
-    """An ``on_row`` callback: counts finished rows and error rows, and moves a :func:`progress` bar
-    (``show``) when there is one."""
+    """An ``on_row`` callback: counts finished episodes (a fleet's episode by its robot 0's row) and
+    error rows, and moves a :func:`progress` bar (``show``) when there is one."""
 
     def __init__(self, show: Callable[[int, int], None] | None = None):
         self.show = show
         self.done = self.errors = 0
 
     def __call__(self, row: dict[str, Any]) -> None:
+        if row.get("robot"):  # a fleet's robot 1, 2, ...: the episode was counted with robot 0
+            return
         self.done += 1
         self.errors += bool(row.get("error"))
         if self.show is not None:
