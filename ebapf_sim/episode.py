@@ -43,7 +43,7 @@ from ebapf_sim.world import WorldSpec
 from ebapf_sim.world.spec import AgentSpec
 
 __all__ = ["RESULT_FIELDS", "SIM_KEYS", "Episode", "EpisodeResult", "PhaseTimer", "SimParams", "StepResult",
-           "run_episode", "split_params"]
+           "check_params", "run_episode", "split_params"]
 
 RESULT_FIELDS = ("world", "controller", "seed", "robot", "reached_goal", "outcome", "steps", "max_steps",
                  "sim_time_s", "path_length_m", "optimal_length_m", "collisions", "contacts_static",
@@ -265,7 +265,8 @@ class Episode:
         self.params = self.agents[0].params
         self._recording = self.recorder is not None
         if self._recording:
-            meta = {"controller": self._controller_label(), "seed": self.seed, "params": self.params}
+            meta = {"controller": self._controller_label(), "seed": self.seed, "params": self.params,
+                    "forget": forget}
             if self.world.multi_robot:
                 meta["robots"] = [{"controller": a.controller.name, "params": a.params} for a in self.agents]
             self.recorder.begin(self.world, meta)
@@ -471,14 +472,16 @@ class Episode:
         agent.dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
         at = (float(pos[0]), float(pos[1]))
         if agent.outcome == "running":
-            who = f"robot {k}: " if self.world.multi_robot else ""
+            fleet = self.world.multi_robot
+            who, data = (f"robot {k}: ", (("robot", k),)) if fleet else ("", ())
             if agent.dist <= agent.task.goal_tolerance_m:
                 agent.outcome = "reached_goal"
-                agent.final_events.append(Event("goal_reached", step, at, f"{who}goal reached after {step} steps"))
+                agent.final_events.append(Event("goal_reached", step, at, f"{who}goal reached after {step} steps",
+                                                data))
             elif step >= self.sim_params.max_steps:
                 agent.outcome = "timeout"
                 agent.final_events.append(Event("timeout", step, at,
-                                                f"{who}gave up: max_steps = {self.sim_params.max_steps} reached"))
+                                                f"{who}gave up: max_steps = {self.sim_params.max_steps} reached", data))
         if step == 0:
             agent.traj[0] = pos
         speed = math.hypot(vel[0], vel[1])
@@ -562,8 +565,19 @@ def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, see
     if compute_optimal:
         from ebapf_sim.optimal import optimal_length
 
-        result.optimal_length_m = optimal_length(world)
+        for row in result.rows():
+            row.optimal_length_m = optimal_length(world.solo(row.robot or 0))
     return result
+
+
+def check_params(world: WorldSpec, controller: str, params: Mapping[str, Any] | None) -> None:
+    """Raise :class:`ParamError` if ``params`` are not valid for ``controller`` in ``world`` (every
+    robot's controller in a ``[[robots]]`` world); nothing is built or run."""
+    names = [a.controller or controller for a in world.agents]
+    if len(names) == 1:
+        split_params(names[0], params, world)
+    else:
+        fleet_params(names, params, world)
 
 
 def _params_of(ctrl: Controller) -> dict[str, Any]:

@@ -183,7 +183,7 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
             raise BenchError(f"two different worlds are named {w.name!r} ({by_name[w.name].source}, {w.source})")
     tasks: dict[tuple[str, str, int, str], Task] = {}
     for w in by_name.values():
-        per_robot = tuple(optimal_length(solo(w, k)) if optimal else None for k in range(len(w.agents)))
+        per_robot = tuple(optimal_length(w.solo(k)) if optimal else None for k in range(len(w.agents)))
         opt = per_robot[0]
         for c in controllers:
             for s in sets:
@@ -192,15 +192,6 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
                     t = Task(w, c, int(seed), overrides, opt, per_robot if w.multi_robot else ())
                     tasks.setdefault(t.key, t)
     return list(tasks.values())
-
-
-def solo(world: WorldSpec, k: int) -> WorldSpec:
-    """The static world of robot ``k``'s task alone (no movers, no other robots): what the optimal
-    path is computed in."""
-    if not world.dynamic:
-        return world
-    agent = world.agents[k]
-    return dataclasses.replace(world, robot=agent.robot, goal=agent.goal, robots=(), movers=())
 
 
 def _anonymous(world: WorldSpec) -> WorldSpec:

@@ -51,7 +51,7 @@ def run(
     cell_m: CellOpt = None, radius_m: RadiusOpt = None, rays: RaysOpt = None, range_m: RangeOpt = None,
 ) -> None:
     """Run one episode and print its result."""
-    from ebapf_sim.episode import run_episode, split_params
+    from ebapf_sim.episode import check_params, run_episode
 
     try:
         w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
@@ -59,7 +59,7 @@ def run(
         overrides = parse_sets(set_)
         if max_steps is not None:
             overrides["max_steps"] = str(max_steps)
-        split_params(controller, overrides, w)  # validate everything before any file is touched
+        check_params(w, controller, overrides)  # validate everything before any file is touched
         recorder, path = _open_recorder(record, w.name, controller, seed) if record is not None else (None, None)
     except (BadInput, ParamError) as exc:
         raise fail(str(exc)) from None
@@ -93,20 +93,49 @@ def _open_recorder(record: Path, world: str, controller: str, seed: int) -> tupl
     return recording.RerunRecorder(path), path
 
 
+_OUTCOMES = {"reached_goal": "[green]reached the goal[/]", "stalled": "[red]stalled at an equilibrium[/]",
+             "timeout": "[yellow]timed out[/]"}
+
+
 def print_summary(d: dict[str, Any], recorded: Path | None = None) -> None:
-    """An episode result as three lines (and where its recording is)."""
-    outcome = {"reached_goal": "[green]reached the goal[/]", "stalled": "[red]stalled at an equilibrium[/]",
-               "timeout": "[yellow]timed out[/]"}.get(d["outcome"], d["outcome"])
+    """An episode result as three lines (a fleet's: one line for the scene, then each robot's), and
+    where its recording is."""
+    outcome = _OUTCOMES.get(d["outcome"], d["outcome"])
     out.print(f"[bold]{d['world']}[/] · {d['controller']} · seed {d['seed']}: {outcome}")
-    opt = d.get("optimal_length_m")
-    ratio = ""
-    if opt:  # the ratio means something only for a path that got there
-        ratio = f" ({d['path_length_m'] / opt:.2f}× optimal {opt:.2f} m)" if d["reached_goal"] else \
-            f" (optimal {opt:.2f} m)"
+    robots = d.get("robots")
+    if robots is not None:
+        reached = sum(bool(r["reached_goal"]) for r in robots)
+        out.print(f"  {reached} of {len(robots)} robots reached their goals · steps {d['steps']} of "
+                  f"{d['max_steps']} ({d['sim_time_s']:.1f} s simulated) · {_contacts(d)} · wall {d['wall_time_s']:.2f} s")
+        for r in robots:
+            out.print(f"  robot {r['robot']} ({r['controller']}): {_OUTCOMES.get(r['outcome'], r['outcome'])} at step "
+                      f"{r['steps']} · path {r['path_length_m']:.2f} m{_ratio(r)} · {_contacts(r)} · min clearance "
+                      f"{r['min_clearance_m']:.3f} m · equilibria {r['equilibria']} · sources {r['sources_injected']}")
+        if recorded is not None:
+            out.print(f"  recording: {recorded}  (open it with: ebapf view {recorded})")
+        return
     budget = f" of {d['max_steps']}" if d.get("max_steps") else ""
     out.print(f"  steps {d['steps']}{budget} ({d['sim_time_s']:.1f} s simulated) · "
-              f"path {d['path_length_m']:.2f} m{ratio}")
-    out.print(f"  contacts {d['collisions']} · min clearance {d['min_clearance_m']:.3f} m · "
+              f"path {d['path_length_m']:.2f} m{_ratio(d)}")
+    out.print(f"  {_contacts(d)} · min clearance {d['min_clearance_m']:.3f} m · "
               f"equilibria {d['equilibria']} · sources {d['sources_injected']} · wall {d['wall_time_s']:.2f} s")
     if recorded is not None:
         out.print(f"  recording: {recorded}  (open it with: ebapf view {recorded})")
+
+
+def _contacts(d: dict[str, Any]) -> str:
+    """``contacts N``, with the kinds when anything but walls was touched."""
+    kinds = [(k, d.get(f"contacts_{k}") or 0) for k in ("static", "mover", "robot")]
+    if all(n == 0 for k, n in kinds if k != "static"):
+        return f"contacts {d['collisions']}"
+    return f"contacts {d['collisions']} (" + ", ".join(f"{k} {n}" for k, n in kinds) + ")"
+
+
+def _ratio(d: dict[str, Any]) -> str:
+    opt = d.get("optimal_length_m")
+    if not opt:
+        return ""
+    if d["reached_goal"]:  # the ratio means something only for a path that got there
+        return f" ({d['path_length_m'] / opt:.2f}× optimal {opt:.2f} m)"
+    return f" (optimal {opt:.2f} m)"
+

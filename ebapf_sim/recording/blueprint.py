@@ -6,30 +6,40 @@ from collections.abc import Sequence
 
 import rerun.blueprint as rrb
 
-from ebapf_sim.recording.style import METRIC_LABELS, METRICS, entity_path, join_path
+from ebapf_sim.recording.style import FLEET_ROOT, METRIC_LABELS, METRICS, entity_path, join_path
 
 
 def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
-                    view: Sequence[float] | None = None) -> rrb.Blueprint:
+                    view: Sequence[float] | None = None, *, trail_map: bool = True) -> rrb.Blueprint:
     """The layout embedded in every file.
 
     A 2D world view (world, map, field image and gradient, robot, path, scan, forces, sources) of
     every root overlaid, y up, framing ``view`` (default: the world's ``bounds``); a 3D view of each
-    root's potential surface over the bounds; the metrics; the event log.
+    root's potential surface over the bounds; the metrics; the event log. The robots of a
+    ``[[robots]]`` world (roots ``robots/K``) share one 2D view and have no 3D view. ``trail_map``:
+    the map's cells accumulate up to the cursor (a hits-only map logs only new cells; a forgetting map
+    logs snapshots, shown latest-at).
     """
+    fleet = bool(roots) and all(FLEET_ROOT.fullmatch(r) for r in roots)
     xmin, ymin, xmax, ymax = bounds if view is None else view
     m = 0.03 * max(xmax - xmin, ymax - ymin)
     trail = rrb.VisibleTimeRanges(timeline="step", start=rrb.TimeRangeBoundary.infinite(),
                                   end=rrb.TimeRangeBoundary.cursor_relative(seq=0))
-    contents = []
+    contents = ["/world/**"] if fleet else []
     for r in roots:
-        contents += [join_path(r, "world/**"), join_path(r, "map/**"), join_path(r, "field/potential"),
-                     join_path(r, "field/gradient"), join_path(r, "robot/**"), join_path(r, "sources/**"),
-                     join_path(r, "controller/**")]
+        if fleet:
+            contents += [f"/{r}", f"/{r}/path", f"/{r}/scan/**", f"/{r}/forces/**", f"/{r}/start", f"/{r}/goal",
+                         f"/{r}/map/**", f"/{r}/field/potential", f"/{r}/field/gradient", f"/{r}/sources/**",
+                         f"/{r}/controller/**"]
+        else:
+            contents += [join_path(r, "world/**"), join_path(r, "map/**"), join_path(r, "field/potential"),
+                         join_path(r, "field/gradient"), join_path(r, "robot/**"), join_path(r, "sources/**"),
+                         join_path(r, "controller/**")]
+    trailed = ("path", "occupancy") if trail_map else ("path",)
     world = rrb.Spatial2DView(
         name="World", origin="/", contents=contents, background=[25, 25, 25],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin - m, xmax + m], y_range=[-(ymax + m), -(ymin - m)]),
-        overrides={entity_path(k, r): trail for r in roots for k in ("path", "occupancy")})
+        overrides={entity_path(k, r): trail for r in roots for k in trailed})
     xmin, ymin, xmax, ymax = bounds
     cx, cy, span = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax), max(xmax - xmin, ymax - ymin)
     surfaces = [rrb.Spatial3DView(
@@ -45,6 +55,9 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
     shown = ["loglevel", "body"] if len(roots) == 1 else ["entitypath", "loglevel", "body"]
     events = rrb.TextLogView(name="Events", origin="/", contents=[entity_path("events", r) for r in roots],
                              columns=rrb.archetypes.TextLogColumns(text_log_columns=shown))
-    right = rrb.Vertical(surfaces[0] if len(surfaces) == 1 else rrb.Tabs(*surfaces), metrics, events,
-                         row_shares=[4, 3, 2])
+    if fleet:
+        right = rrb.Vertical(metrics, events, row_shares=[3, 2])
+    else:
+        right = rrb.Vertical(surfaces[0] if len(surfaces) == 1 else rrb.Tabs(*surfaces), metrics, events,
+                             row_shares=[4, 3, 2])
     return rrb.Blueprint(rrb.Horizontal(world, right, column_shares=[3, 2]), collapse_panels=True)

@@ -30,6 +30,7 @@ from ebapf_sim.recording.style import (
     C_OBSTACLE,
     C_OCCUPIED,
     C_RAY,
+    C_MOVER,
     C_ROBOT,
     C_SOURCE,
     C_START,
@@ -42,6 +43,7 @@ from ebapf_sim.recording.style import (
     ROOT_COLOURS,
     U_MAX_J,
     VIRIDIS_LUT,
+    FLEET_ROOT,
     FieldGeometry,
     entity_path,
     join_path,
@@ -55,6 +57,9 @@ _EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel
                  "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
                  "interrupted": rr.TextLogLevel.WARN}
 _TERMINAL_KINDS = ("goal_reached", "timeout")
+SNAPSHOT_EVERY = 5
+"""A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
+_NO_CELLS = np.zeros((0, 2))
 _ROOT_RE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
 
 
@@ -164,6 +169,13 @@ class RerunRecorder:
         self._view: tuple[float, ...] | None = None
         self._lw = 0.02  # line radius (m), set from the view at begin()
         self._viz_last: dict[tuple[str, str], Any] = {}
+        self._robot = 0  # which robot of the world this recorder draws
+        self._members: list[RerunRecorder] = []  # a [[robots]] world: one recorder per robot, into this stream
+        self._mover_rows: list[tuple[int, float, np.ndarray]] = []  # per step: the movers' positions
+        self._logs_movers = False
+        self._forget = False  # the map forgets: /map/occupancy holds snapshots of the known cells
+        self._snap_step = -(10**9)
+        self._snap_version = -1
 
     # -- context manager ------------------------------------------------------------------------
     def __enter__(self) -> RerunRecorder:
@@ -212,22 +224,55 @@ class RerunRecorder:
         if self.recording_id is None:
             self.recording_id = default_recording_id(world.name, controller, seed)
         self._view = world.free_bounds()  # the view frames the free space (a ROS map's unknown border is not)
+        self._forget = bool(meta.get("forget", False))
+        member = bool(FLEET_ROOT.fullmatch(self.root))
+        fleet = [f"robots/{k}" for k in range(len(world.agents))] if world.multi_robot and not member else []
         if self._owns_stream:
             self._stream = _new_stream(self.recording_id)
-            bp = build_blueprint([self.root], world.bounds, self._view) if self._blueprint else None
+            bp = (build_blueprint(fleet or [self.root], world.bounds, self._view, trail_map=not self._forget)
+                  if self._blueprint else None)
             self._stream.save(self.path, default_blueprint=bp)
             self._stream.send_recording_name(f"{world.name} / {controller} / seed {seed}")
         self._begun = True
-        self._goal = (float(world.goal.position[0]), float(world.goal.position[1]))
+        if fleet:  # the scene: each robot's recorder logs below /robots/K, robot 0's also the scene's world
+            self._bounds = tuple(world.bounds)
+            self._send_properties(world, controller, seed, params)
+            robots = meta.get("robots") or [{} for _ in fleet]
+            for k, root in enumerate(fleet):
+                member = RerunRecorder(None, recording_id=self.recording_id, field_every=self.field_every,
+                                       entity_root=root, stream=self._stream, blueprint=False,
+                                       u_max=self._u_max_given, batch_steps=self.batch_steps,
+                                       color=ROOT_COLOURS[k % len(ROOT_COLOURS)])
+                member.begin(world, {"controller": robots[k].get("controller", controller), "seed": seed,
+                                     "params": robots[k].get("params", params), "forget": self._forget,
+                                     "robot": k})
+                self._members.append(member)
+            return
+        self._robot = int(meta.get("robot", 0))
+        self._logs_movers = bool(world.movers) and self._robot == 0
+        goal = world.agents[self._robot].goal.position
+        self._goal = (float(goal[0]), float(goal[1]))
         self._bounds = tuple(world.bounds)
         self._send_properties(world, controller, seed, params)
         self._log_static(world)
         self._buf = StepBuffer(self.batch_steps, int(world.sensor.rays))
 
+    def robot(self, k: int) -> RerunRecorder:
+        """Robot ``k``'s recorder in a ``[[robots]]`` world (after :meth:`begin`); this one otherwise."""
+        if not self._members:
+            if k != 0:
+                raise IndexError(f"robot {k}: this recording has one robot")
+            return self
+        return self._members[k]
+
     def log_step(self, rec: StepRecord) -> None:
         """Buffer one step; log events, sources and images right away when there are any."""
         if not self._begun or self._closed:
             raise RuntimeError("log_step before begin() or after close()")
+        if self._members:
+            raise RuntimeError("a [[robots]] world's steps go to recorder.robot(k)")
+        if self._logs_movers and rec.movers is not None:
+            self._mover_rows.append((rec.step, rec.time_s, rec.movers.copy()))
         self._last_step, self._last_time = rec.step, rec.time_s
         self._grid = rec.grid
         if rec.field is not None:
@@ -241,7 +286,7 @@ class RerunRecorder:
         if rec.trace.viz is not None:
             self._log_viz(rec.step, rec.time_s, rec.trace.viz)
         assert self._buf is not None
-        self._buf.append(rec, self._surface_z(rec.position), self._new_cells(rec.grid))
+        self._buf.append(rec, self._surface_z(rec.position), self._known_cells(rec.grid, rec.step))
         if self._buf.full:
             self._flush()
 
@@ -259,7 +304,14 @@ class RerunRecorder:
         if not self._begun or self._closed:
             return
         try:
-            self._log_final(result, final_events)
+            for k, member in enumerate(self._members):  # a fleet: each robot's final state, then the scene's
+                mine = [e for e in final_events if dict(e.data).get("robot") == k]
+                try:
+                    member._log_final(result["robots"][k], mine)
+                finally:
+                    member.close()
+            if not self._members:
+                self._log_final(result, final_events)
             self._flush()
             # without wall_time_s: the same episode gives the same recording (``rerun rrd compare`` passes)
             deterministic = {k: v for k, v in result.items() if k != "wall_time_s"}
@@ -292,6 +344,10 @@ class RerunRecorder:
 
     def _send_properties(self, world: Any, controller: str, seed: int, params: dict[str, Any]) -> None:
         s = self._stream
+        if FLEET_ROOT.fullmatch(self.root):  # a robot of a scene: the scene has sent the run
+            if params:
+                s.send_property(self._prop("params"), rr.AnyValues(**_plain(params)))
+            return
         run = {"world": world.name, "world_source": str(world.source), "controller": controller, "seed": seed,
                "version": ebapf_sim.__version__, "rerun_version": rr.__version__,
                "recording_id": self.recording_id, "entity_root": self.root, "field_every": self.field_every,
@@ -307,20 +363,30 @@ class RerunRecorder:
         vx0, vy0, vx1, vy1 = self._view
         span = max(vx1 - vx0, vy1 - vy0)  # what the view frames sets the line widths
         lw = self._lw = span / 1000.0  # line radius: 0.02 m (0.04 m wide) in a 20 m world
-        for top in FLIPPED:
-            s.log(join_path(self.root, top), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-        s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
-                                            radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
-        polys = [np.vstack([np.asarray(ring, float), np.asarray(ring[:1], float)])
-                 for o in world.obstacles for ring in o.rings]  # outer rings, then holes
-        s.log(p("obstacles"), rr.LineStrips2D(polys, radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
-        r = world.robot.radius_m
-        s.log(p("start"), rr.Points2D([world.robot.start], radii=0.5 * r, colors=[C_START], labels=["start"],
+        member = bool(FLEET_ROOT.fullmatch(self.root))
+        scene = not member or self._robot == 0  # who logs the world itself
+        tops = ([self.root] + (["world"] if scene else [])) if member else [join_path(self.root, t) for t in FLIPPED]
+        for top in tops:
+            s.log(join_path("", top) if member else top, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        if scene:
+            s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
+                                                radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
+            polys = [np.vstack([np.asarray(ring, float), np.asarray(ring[:1], float)])
+                     for o in world.obstacles for ring in o.rings]  # outer rings, then holes
+            s.log(p("obstacles"), rr.LineStrips2D(polys, radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
+            for m, mover in enumerate(world.movers):  # the outline about its reference point, moved every step
+                ring = mover.outline((0.0, 0.0))
+                s.log(f"{p('movers')}/{m}", rr.LineStrips2D([np.vstack([ring, ring[:1]])], radii=1.5 * lw,
+                                                            colors=[C_MOVER], draw_order=12), static=True)
+        agent = world.agents[self._robot]
+        r = agent.robot.radius_m
+        label = f"{self._robot}: " if member else ""
+        s.log(p("start"), rr.Points2D([agent.robot.start], radii=0.5 * r, colors=[C_START], labels=[f"{label}start"],
                                       draw_order=11), static=True)
-        tol = world.goal.tolerance_m
-        s.log(p("goal"), rr.Points2D([world.goal.position], radii=0.5 * r, colors=[C_GOAL], labels=["goal"],
+        tol = agent.goal.tolerance_m
+        s.log(p("goal"), rr.Points2D([agent.goal.position], radii=0.5 * r, colors=[C_GOAL], labels=[f"{label}goal"],
                                      draw_order=11),
-              rr.Ellipses2D(centers=[world.goal.position], half_sizes=[[tol, tol]], line_radii=lw,
+              rr.Ellipses2D(centers=[agent.goal.position], half_sizes=[[tol, tol]], line_radii=lw,
                             colors=[C_GOAL], draw_order=11), static=True)
         s.log(p("robot"), rr.Points2D.from_fields(radii=r, colors=[self.color], draw_order=30), static=True)
         s.log(p("path"), rr.LineStrips2D.from_fields(radii=lw, colors=[self.color[:3] + (200,)], draw_order=20),
@@ -339,8 +405,9 @@ class RerunRecorder:
             s.log(p(name), rr.SeriesLines(names=label + METRIC_LABELS[name], colors=[colour], widths=1.5),
                   static=True)
         s.log(p("gradient"), rr.Arrows2D.from_fields(radii=0.75 * lw, colors=[C_GRADIENT], draw_order=5), static=True)
-        s.log(p("surface"), rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        s.log(p("surface_robot"), rr.Points3D.from_fields(radii=r, colors=[self.color]), static=True)
+        if not member:  # a fleet's robots have no 3D surface (their maps differ; the 2D view shows each field)
+            s.log(p("surface"), rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            s.log(p("surface_robot"), rr.Points3D.from_fields(radii=r, colors=[self.color]), static=True)
 
     # -- occasional content ---------------------------------------------------------------------
     def _at(self, step: int, time_s: float) -> None:
@@ -379,8 +446,9 @@ class RerunRecorder:
                                                   depth_range=[0, 255], draw_order=-20))
         s.log(self._p("gradient"), rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_vectors(f)))
         self._zgrid = q
-        s.log(self._p("surface"), rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
-                                                        vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
+        if not FLEET_ROOT.fullmatch(self.root):
+            s.log(self._p("surface"), rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
+                                                            vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
 
     def _surface_z(self, pos: np.ndarray) -> float:
         """Height of the last surface under ``pos`` (0 before the first field)."""
@@ -388,6 +456,17 @@ class RerunRecorder:
         if g is None or q is None:
             return 0.0
         return g.height_at(q, float(pos[0]), float(pos[1]))
+
+    def _known_cells(self, grid: Any, step: int) -> np.ndarray:
+        """What ``/map/occupancy`` gets at ``step``: the cells that became known (a hits-only map), or for
+        a forgetting map a snapshot of every known cell, at most every :data:`SNAPSHOT_EVERY` steps and
+        only when the map changed."""
+        if not self._forget:
+            return self._new_cells(grid)
+        if grid.version == self._snap_version or step - self._snap_step < SNAPSHOT_EVERY:
+            return _NO_CELLS
+        self._snap_step, self._snap_version = step, grid.version
+        return grid.occupied_centers.copy()
 
     def _new_cells(self, grid: Any) -> np.ndarray:
         """Centres of the occupied cells that became known since the last call (a copy)."""
@@ -456,7 +535,7 @@ class RerunRecorder:
         if final is not None:
             self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
                                   math.dist(final.position, self._goal), self._surface_z(final.position),
-                                  None if self._grid is None else self._new_cells(self._grid))
+                                  None if self._grid is None else self._known_cells(self._grid, final.step + SNAPSHOT_EVERY))
 
     def _time_of(self, step: int) -> float:
         if self._dt is not None:
@@ -468,9 +547,24 @@ class RerunRecorder:
         buf = self._buf
         if buf is None or buf.n == 0:
             return
+        skip = {entity_path("surface_robot", self.root)} if FLEET_ROOT.fullmatch(self.root) else set()
         for entity, indexes, columns in buf.batches(self.root):
-            self._stream.send_columns(entity, indexes, columns)
+            if entity not in skip:
+                self._stream.send_columns(entity, indexes, columns)
         buf.clear()
+        self._flush_movers()
+
+    def _flush_movers(self) -> None:
+        rows, self._mover_rows = self._mover_rows, []
+        if not rows:
+            return
+        steps = np.array([r[0] for r in rows], np.int64)
+        times = np.array([r[1] for r in rows], np.float64)
+        pos = np.stack([r[2] for r in rows])  # (T, M, 2)
+        index = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        for m in range(pos.shape[1]):
+            xyz = np.column_stack([pos[:, m, :], np.zeros(len(rows))])
+            self._stream.send_columns(f"{self._p('movers')}/{m}", index, rr.Transform3D.columns(translation=xyz))
 
 
 class SharedRecording:

@@ -6,6 +6,7 @@ Pure numpy (no rerun): the recorder, the step buffer and the blueprint draw with
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -34,9 +35,20 @@ ENTITY_PATHS: dict[str, str] = {
     "clearance": "metrics/clearance",
     "occupancy": "map/occupancy", "potential": "field/potential", "gradient": "field/gradient",
     "surface": "field/surface", "surface_robot": "field/surface/robot",
-    "sources": "sources", "source_radius": "sources/radius", "events": "events",
+    "sources": "sources", "source_radius": "sources/radius", "events": "events", "movers": "world/movers",
 }
-"""Every entity the recorder writes, relative to its entity root."""
+"""Every entity the recorder writes, relative to its entity root (``movers``: ``/world/movers/K``, one
+entity per mover). In a ``[[robots]]`` world robot ``K``'s root is ``robots/K`` and
+:func:`entity_path` maps its entities to ``/robots/K/...``: see :data:`FLEET_ROOT`."""
+
+FLEET_ROOT = re.compile(r"robots/\d+")
+"""Entity roots of the robots of a ``[[robots]]`` world. Under such a root the robot's own entities drop
+their ``robot`` level (``/robots/K``, ``/robots/K/path``, ``/robots/K/scan``, ``/robots/K/forces/total``),
+its start and goal drop ``world`` (``/robots/K/start``), the rest keep their paths below the root
+(``/robots/K/map/occupancy``, ``/robots/K/metrics/speed``, ``/robots/K/field/potential``,
+``/robots/K/sources``, ``/robots/K/events``), and the scene's ``bounds``, ``obstacles`` and ``movers``
+stay at ``/world``."""
+SCENE_KEYS = ("bounds", "obstacles", "movers")
 
 METRICS = ("distance_to_goal", "speed", "force", "clearance")
 METRIC_LABELS = {"distance_to_goal": "distance to goal (m)", "speed": "speed (m/s)", "force": "|F| (N)",
@@ -59,6 +71,7 @@ C_SOURCE = (230, 60, 230, 255)
 C_METRIC = {"distance_to_goal": (60, 220, 90, 255), "speed": (255, 210, 40, 255), "force": (120, 170, 255, 255),
             "clearance": (255, 90, 60, 255)}
 C_OCCUPIED = (230, 0, 0, 255)
+C_MOVER = (255, 200, 60, 255)
 C_GRADIENT = (255, 255, 255, 150)
 ROOT_COLOURS = ((255, 140, 0, 255), (80, 200, 255, 255), (240, 80, 200, 255), (140, 230, 90, 255))
 
@@ -68,8 +81,18 @@ _VIRIDIS = np.array([[68, 1, 84], [72, 36, 117], [65, 68, 135], [53, 95, 141], [
 
 
 def entity_path(key: str, root: str = "") -> str:
-    """The absolute entity path of ``key`` (a key of :data:`ENTITY_PATHS`) under ``root``."""
-    return join_path(root, ENTITY_PATHS[key])
+    """The absolute entity path of ``key`` (a key of :data:`ENTITY_PATHS`) under ``root``
+    (a :data:`FLEET_ROOT` maps as documented there)."""
+    rel = ENTITY_PATHS[key]
+    if root and FLEET_ROOT.fullmatch(root):
+        if key in SCENE_KEYS:
+            return "/" + rel
+        if rel == "robot":
+            return "/" + root
+        for top in ("robot/", "world/"):
+            if rel.startswith(top):
+                rel = rel[len(top):]
+    return join_path(root, rel)
 
 
 def join_path(root: str, rel: str) -> str:

@@ -11,6 +11,7 @@ counter-clockwise and a hole runs clockwise. Build a validated :class:`WorldSpec
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -298,6 +299,14 @@ class WorldSpec:
         blocked = bool(inside.any()) or not in_bounds(self.bounds, point)
         radius = self.robot.radius_m
         return -(dist + radius) if blocked else dist - radius
+
+    def solo(self, k: int = 0) -> WorldSpec:
+        """The static world of robot ``k``'s task alone: no movers, no other robots (what the optimal
+        path is computed in)."""
+        if not self.dynamic:
+            return self
+        agent = self.agents[k]
+        return dataclasses.replace(self, robot=agent.robot, goal=agent.goal, robots=(), movers=())
 
     def controller_params(self) -> dict[str, float | int | str | bool]:
         """The ``[controller]`` overrides as a fresh dict."""
