@@ -53,6 +53,7 @@ class Simulation:
         shapes = [_segment(static, a, b, _OBSTACLE_TYPE) for a, b in world.edges()]
         self.space.add(*shapes)
         self.time_s = 0.0
+        self.steps = 0  # control steps taken: the clock is steps * dt (no drift from summing dt)
         self._mover_bodies: list[pymunk.Body] = []
         for mover in world.movers:
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
@@ -168,7 +169,7 @@ class Simulation:
             if n > cap:
                 fx, fy = fx * cap / n, fy * cap / n
             clipped.append((fx, fy))
-        t_next = self.time_s + self.dt
+        t_next = (self.steps + 1) * self.dt
         targets = []
         for mover, body in zip(self.world.movers, self._mover_bodies, strict=True):
             target = mover.position(t_next)
@@ -198,6 +199,7 @@ class Simulation:
         for body, target in zip(self._mover_bodies, targets, strict=True):
             body.position = target
         self.time_s = t_next
+        self.steps += 1
 
     @property
     def touching(self) -> bool:
@@ -213,10 +215,11 @@ class Simulation:
             return max_distance
         return info.distance - self._radius[k]
 
-    def raycast(self, origin: np.ndarray, end: np.ndarray) -> tuple[float, np.ndarray] | None:
-        """First hit of anything but robot 0 on the segment ``origin -> end`` (a pymunk oracle for the sensor)."""
+    def raycast(self, origin: np.ndarray, end: np.ndarray, k: int = 0) -> tuple[float, np.ndarray] | None:
+        """First hit of anything but robot ``k`` on the segment ``origin -> end`` (a pymunk oracle for the
+        sensor: walls, movers and the other robots)."""
         info = self.space.segment_query_first((float(origin[0]), float(origin[1])),
-                                              (float(end[0]), float(end[1])), 0.0, self._query_filters[0])
+                                              (float(end[0]), float(end[1])), 0.0, self._query_filters[k])
         if info is None:
             return None
         pt = np.array([info.point.x, info.point.y])

@@ -170,9 +170,12 @@ def test_plan_computes_the_optimum_once_per_world():
 def test_suite_files(tmp_path):
     for name in ("paper_b.toml", "paper_a.toml", "trap.toml", "gen_u-trap_1.toml", "notes.txt"):
         (tmp_path / name).write_text("")
+    (tmp_path / "paper_people.toml").write_text("name = 'p'\n\n[[movers]]\n")
+    (tmp_path / "fleet.toml").write_text("name = 'f'\n  [[robots]]  # two robots\n")
     names = {s: [p.name for p in bench.suite_files(s, tmp_path)] for s in bench.SUITES}
     assert names == {"paper": ["paper_a.toml", "paper_b.toml"], "traps": ["trap.toml"],
-                     "all": ["paper_a.toml", "paper_b.toml", "trap.toml"]}
+                     "moving": ["fleet.toml", "paper_people.toml"],
+                     "all": ["paper_a.toml", "paper_b.toml", "trap.toml", "fleet.toml", "paper_people.toml"]}
     with pytest.raises(bench.BenchError, match="did you mean 'paper'"):
         bench.suite_files("papers", tmp_path)
     with pytest.raises(bench.BenchError, match="no worlds directory"):

@@ -95,9 +95,9 @@ def test_registry_decorator_and_call_forms():
 def test_param_names_in_declaration_order():
     names = param_names(controller_class("ebapf").Params)
     assert names[:7] == ("ka", "q_n", "d_max_m", "kr", "rho0_m", "rho_min_m", "v_mps")
-    assert names[12:] == ("source_offset_m", "sigma_deg", "source_kr", "source_rho0_m", "source_fmax_n",
+    assert names[13:] == ("source_offset_m", "sigma_deg", "source_kr", "source_rho0_m", "source_fmax_n",
                           "vanish")  # after APF's
-    assert len(set(names)) == len(names) and param_names(controller_class("apf").Params) == names[:12]
+    assert len(set(names)) == len(names) and param_names(controller_class("apf").Params) == names[:13]
 
 
 def test_did_you_mean():

@@ -28,8 +28,9 @@ ROW_FIELDS = (*RESULT_FIELDS, "params", "error")
 """Columns of a result row, in file order: the episode result, ``params`` (:func:`params_json` of the
 overrides) and ``error`` (``None``, or ``"ExcType: message"`` when the episode raised)."""
 
-SUITES = ("paper", "traps", "all")
-"""``paper``: ``worlds/paper_*.toml``; ``traps``: every other world file except ``gen_*``; ``all``: both."""
+SUITES = ("paper", "traps", "moving", "all")
+"""``paper``: the static ``worlds/paper_*.toml``; ``traps``: every other static world file except
+``gen_*``; ``moving``: the world files with ``[[movers]]`` or ``[[robots]]``; ``all``: the three."""
 
 
 class BenchError(ValueError):
@@ -52,12 +53,22 @@ def suite_files(suite: str, directory: Path) -> list[Path]:
     if not directory.is_dir():
         raise BenchError(f"{directory}: no worlds directory")
     files = sorted(directory.glob("*.toml"))
-    paper = [f for f in files if f.name.startswith("paper_")]
-    traps = [f for f in files if not f.name.startswith(("paper_", "gen_"))]
-    chosen = {"paper": paper, "traps": traps, "all": paper + traps}[suite]
+    moving = [f for f in files if not f.name.startswith("gen_") and _moves(f)]
+    paper = [f for f in files if f.name.startswith("paper_") and f not in moving]
+    traps = [f for f in files if not f.name.startswith(("paper_", "gen_")) and f not in moving]
+    chosen = {"paper": paper, "traps": traps, "moving": moving, "all": paper + traps + moving}[suite]
     if not chosen:
         raise BenchError(f"--suite {suite}: no world files in {directory}")
     return chosen
+
+
+def _moves(path: Path) -> bool:
+    """Whether a world file has movers or several robots (a table header line; read, not parsed)."""
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return False
+    return any(line.strip().startswith(("[[movers]]", "[[robots]]")) for line in lines)
 
 
 def param_sets(sets: Mapping[str, Any] | None, grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:

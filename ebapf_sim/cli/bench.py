@@ -43,8 +43,9 @@ def bench_cmd(
     worlds: Annotated[list[str] | None, typer.Argument(help="World files or names, or grid maps (.map, .yaml: "
                                                        "their seeded pair 0, see `ebapf worlds import`) "
                                                        "(default: --suite all).")] = None,
-    suite: Annotated[str | None, typer.Option(help="paper (worlds/paper_*.toml) | traps (every other world file "
-                                              "except gen_*) | all (both); added to WORLDS.")] = None,
+    suite: Annotated[str | None, typer.Option(help="paper (the static worlds/paper_*.toml) | traps (every other "
+                                              "static world file except gen_*) | moving (the worlds with movers "
+                                              "or several robots) | all (the three); added to WORLDS.")] = None,
     controllers: ControllersOpt = DEFAULT_CONTROLLERS,
     seeds: SeedsOpt = 10,
     seed0: Seed0Opt = 0,
