@@ -245,3 +245,36 @@ def test_a_static_world_keeps_the_hits_only_map_and_one_robot_results(world_of):
     assert d["robot"] == 0 and "robots" not in d
     assert (d["contacts_mover"], d["contacts_robot"]) == (0, 0)
     assert d["collisions"] == d["contacts_static"]
+
+
+# --- recordings ----------------------------------------------------------------------------------------
+
+
+def test_a_fleet_with_movers_is_recorded_under_robots_and_world_movers(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from ebapf_sim.recording import RerunRecorder, read_component
+    from tests.test_recording import static_columns, verify
+
+    robots = [{"start": [1.0, 5.0], "goal": [9.0, 5.0]}, {"start": [9.0, 3.0], "goal": [1.0, 3.0]}]
+    w = scene(robots=robots, movers=[CIRCLE_MOVER])
+    path = tmp_path / "fleet.rrd"
+    res = run_episode(w, "ebapf", seed=0, max_steps=120, recorder=RerunRecorder(path))
+    assert verify(path).returncode == 0
+    reader = RrdReader(str(path))
+    for k, r in enumerate(res.robots):
+        steps, _, rows = read_component(reader, f"/robots/{k}", "Points2D:positions")
+        got = np.array([row[0] for row in rows])
+        assert np.array_equal(got, r.trajectory[: got.shape[0]].astype(np.float32))
+        scan_steps, _, _ = read_component(reader, f"/robots/{k}/scan", "LineStrips2D:strips")
+        assert scan_steps.shape[0] == r.steps
+        occ_steps, _, _ = read_component(reader, f"/robots/{k}/map/occupancy", "Points2D:positions")
+        assert occ_steps.shape[0] > 0
+    steps, _, rows = read_component(reader, "/world/movers/0", "Transform3D:translation")
+    want = np.array([w.movers[0].position(s * DT) for s in steps])
+    np.testing.assert_allclose(np.array([row[0][:2] for row in rows]), want, atol=1e-5)
+    static = static_columns(reader)
+    for top in ("/world", "/robots/0", "/robots/1"):  # y-up, once per subtree
+        assert static[top]["Transform3D:scale"] == [[1.0, -1.0, 1.0]]
+    assert "/robots" not in static or "Transform3D:scale" not in static["/robots"]
+    assert "/robot" not in static and "/robots/0/field/surface" not in static

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -41,17 +41,28 @@ def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Di
     if not d.is_dir():
         raise fail(f"{d}: not a directory")
     table = Table()
-    for col in ("file", "name", "size (m)", "obstacles"):
+    for col in ("file", "name", "size (m)", "obstacles", "movers", "robots"):
         table.add_column(col, no_wrap=True)
     for f in sorted(d.glob("*.toml")):
         try:
             w = load_world(f)
         except WorldError as exc:
-            table.add_row(f.name, "[red]invalid[/]", "", "")
+            table.add_row(f.name, "[red]invalid[/]", "", "", "", "")
             err.print(f"error: {exc}", markup=False, soft_wrap=True)
             continue
-        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)))
+        table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)), str(len(w.movers)),
+                      str(len(w.agents)))
     out.print(table)
+
+
+def contents(w: Any) -> str:
+    """``14 obstacles`` (plus ``, 2 movers, 4 robots`` when there are any)."""
+    parts = [f"{len(w.obstacles)} obstacles"]
+    if w.movers:
+        parts.append(f"{len(w.movers)} mover{'s' if len(w.movers) > 1 else ''}")
+    if w.multi_robot:
+        parts.append(f"{len(w.agents)} robot{'s' if len(w.agents) > 1 else ''}")
+    return ", ".join(parts)
 
 
 @app.command("show")
@@ -75,7 +86,7 @@ def worlds_validate(files: Annotated[list[str], typer.Argument(help="World files
             err.print(f"error: {exc}", markup=False, soft_wrap=True)
             bad += 1
             continue
-        out.print(f"ok: {f} ({w.name}, {len(w.obstacles)} obstacles)")
+        out.print(f"ok: {f} ({w.name}, {contents(w)})")
     if bad:
         raise typer.Exit(2)
 

@@ -58,7 +58,16 @@ path                            content                                         
                                 points (Points2D), text (TextDocument); e.g. ``ebapf_plus``'s
                                 ``/controller/path`` (its planned path)
 ``/events``                     TextLog (+ a ``kind`` component), one row per Event    on event
+``/world/movers/K``             LineStrips2D, mover K's outline about its reference    static, and
+                                point, moved by a Transform3D translation              every step
 ==============================  =====================================================  =============
+
+A forgetting map (``map_forget``, a world that moves) logs ``/map/occupancy`` as snapshots of every known
+cell (at most every :data:`~ebapf_sim.recording.recorder.SNAPSHOT_EVERY` steps, when it changed), shown
+latest-at. In a ``[[robots]]`` world robot ``K`` is recorded below ``/robots/K`` with the sub-paths of
+``/robot`` (``/robots/K``, ``/robots/K/path``, ``/robots/K/scan``, ...), its own start, goal, map, field
+image, metrics, sources, controller drawings and events below it, no 3D surface, and the scene at ``/world``
+(see :data:`~ebapf_sim.recording.style.FLEET_ROOT`); ``recorder.robot(K)`` is robot ``K``'s sink.
 
 [1] at step 0, whenever the sources change, and when the known grid changed and at least
 ``field_every`` steps have passed since the last field.

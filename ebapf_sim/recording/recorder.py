@@ -423,7 +423,8 @@ class RerunRecorder:
         t = rr.Transform3D(translation=[x0, y0, 0.0], scale=[cell, cell, 1.0])
         s = self._stream
         s.log(self._p("potential"), t, static=True)
-        s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
+        if not FLEET_ROOT.fullmatch(self.root):  # a fleet's robots have no 3D surface
+            s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
         return g
 
     def _set_u_max(self, f: FieldImage, pos: np.ndarray) -> None:
