@@ -195,7 +195,8 @@ class Episode:
             controllers: list[Controller] = [controller_class(n)(p) for n, p in zip(names, ctrl_ps, strict=True)]
         else:
             if len(specs) != 1:
-                raise ParamError(f"{world.source}: a controller instance can drive a world of one robot only")
+                raise ParamError(f"{world.source}: a controller instance (and the Gymnasium env) drives one robot; this world has "
+                             f"{len(specs)} ([[robots]]): give a controller name")
             sim_p = sim_params(params)
             controllers = [controller]
         if max_steps is not None:

@@ -111,13 +111,14 @@ class ApfController:
             self.equilibria += 1
             # a forgetting map that changed during the window: something moves nearby, the equilibrium
             # may be a wait for it to pass, not a local minimum; giving up waits for a still scene
+            max_waits = getattr(self.params, "max_waits", 0)  # a subclass that never gives up need not have it
             moving = (grid.forget and obs.step - self._map_changed_step <= self.detector.window_steps
-                      and self.waits < self.params.max_waits)
+                      and self.waits < max_waits)
             self.waits += moving
             events.append(Event("equilibrium", obs.step, xy(obs.position),
                                 f"no progress over {self.params.eq_window_s:g} s, |F| = "
                                 f"{float(np.hypot(*sample.f_total)):.3f} N"
-                                + (f" (the scene moves: wait {self.waits} of {self.params.max_waits})" if moving else "")))
+                                + (f" (the scene moves: wait {self.waits} of {max_waits})" if moving else "")))
             mx = self.params.max_equilibria
             if mx and self.equilibria - self.waits >= mx:
                 give_up = True
