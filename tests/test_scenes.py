@@ -278,3 +278,37 @@ def test_a_fleet_with_movers_is_recorded_under_robots_and_world_movers(tmp_path)
         assert static[top]["Transform3D:scale"] == [[1.0, -1.0, 1.0]]
     assert "/robots" not in static or "Transform3D:scale" not in static["/robots"]
     assert "/robot" not in static and "/robots/0/field/surface" not in static
+
+
+# --- controllers among things that move ----------------------------------------------------------------
+
+
+def test_every_controller_meets_an_equilibrium_in_a_moving_world_without_crashing(world_of):
+    w = world_of("mover_doorway")
+    for name in ("apf", "ebapf", "ebapf_plus"):
+        res = run_episode(w, name, seed=0, max_steps=700)
+        assert res.equilibria >= 1, name  # the person in the doorway holds every one of them up
+        assert res.contacts_static == 0, name
+
+
+def test_a_forgetting_map_lets_apf_through_a_gap_a_person_has_left():
+    wall = [[(4.8, 0.0), (5.2, 0.0), (5.2, 3.8), (4.8, 3.8)], [(4.8, 6.2), (5.2, 6.2), (5.2, 10.0), (4.8, 10.0)]]
+    person = {"circle": {"center": [5.0, 1.0], "radius": 0.9}, "path": [[5.0, 1.0], [5.0, 9.0]], "speed": 0.5,
+              "start_offset_m": 0.8}  # in the 2.4 m gap when the robot gets there
+    w = scene(movers=[person], obstacles=wall, robot=(1.0, 5.0), goal=(9.0, 5.0))
+    assert run_episode(w, "apf", seed=0).reached_goal
+    kept = run_episode(w, "apf", seed=0, params={"map_forget": "off"})
+    assert kept.outcome == "stalled"  # a hits-only map remembers the person in the gap: apf gives up there
+
+
+def test_apf_waits_in_a_world_that_moves_then_gives_up():
+    trap = [[(5.0, 3.0), (6.0, 3.0), (6.0, 7.0), (5.0, 7.0), (5.0, 6.5), (5.5, 6.5), (5.5, 3.5), (5.0, 3.5)]]
+    u = scene(obstacles=trap, robot=(1.0, 5.0), goal=(9.0, 5.0))
+    static = run_episode(u, "apf", seed=0)
+    assert static.outcome == "stalled" and static.equilibria == 1  # a static world: the paper's apf
+    # the same trap with a person pacing behind the robot: apf waits max_waits windows, then gives up
+    person = {"circle": {"center": [2.5, 2.5], "radius": 0.3}, "path": [[2.5, 2.5], [2.5, 7.5]], "speed": 0.6}
+    busy = run_episode(scene(obstacles=trap, movers=[person], robot=(1.0, 5.0), goal=(9.0, 5.0)), "apf", seed=0)
+    waits = [e for e in busy.events if e.kind == "equilibrium" and "a world that moves" in e.detail]
+    assert busy.outcome == "stalled" and len(waits) == 5 and busy.equilibria == 6
+    assert run_episode(u, "apf", seed=0, params={"max_waits": 0, "map_forget": "on"}).equilibria == 1

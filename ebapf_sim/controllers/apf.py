@@ -30,10 +30,11 @@ class ApfParams(FieldParams):
         eq_window_s: progress window of the equilibrium detector (s).
         eq_progress_m: net displacement over the window below which the robot is stuck (m).
         max_equilibria: give up after this many detected equilibria (0: never).
-        max_waits: equilibria not counted towards ``max_equilibria`` because the scene moved during
-            their window (the map forgets and changed: the robot may be waiting for a mover or a robot
-            to pass); after this many, every equilibrium counts, so two robots jittering against each
-            other still end. Only a forgetting map (a world that moves) can wait.
+        max_waits: in a world that moves (the map forgets: ``map_forget``), equilibria not counted
+            towards ``max_equilibria``: there an equilibrium may be a wait for a mover or another robot to
+            pass, so the controller keeps waiting this many detection windows before it gives up (a real
+            minimum, or two robots deadlocked, still ends). A static world's map keeps every hit, and
+            nothing is waited for.
     """
 
     v_mps: float = 0.8
@@ -72,8 +73,6 @@ class ApfController:
                                             progress_m=self.params.eq_progress_m)
         self.equilibria = 0
         self.sources_injected = 0
-        self._map_version = -1
-        self._map_changed_step = -(10**9)
         self.waits = 0
 
     def counters(self) -> dict[str, int]:
@@ -103,23 +102,17 @@ class ApfController:
         task = self.task
         at_goal = math.hypot(obs.position[0] - task.goal[0], obs.position[1] - task.goal[1]) <= task.goal_tolerance_m
         eq = self.detector.update(obs.position, at_goal=at_goal)
-        grid = obs.grid
-        if grid.version != self._map_version:
-            self._map_version, self._map_changed_step = grid.version, obs.step
         give_up = False
         if eq:
             self.equilibria += 1
-            # a forgetting map that changed during the window: something moves nearby, the equilibrium
-            # may be a wait for it to pass, not a local minimum; giving up waits for a still scene
+            mx = self.params.max_equilibria
             max_waits = getattr(self.params, "max_waits", 0)  # a subclass that never gives up need not have it
-            moving = (grid.forget and obs.step - self._map_changed_step <= self.detector.window_steps
-                      and self.waits < max_waits)
+            moving = bool(mx) and obs.grid.forget and self.waits < max_waits
             self.waits += moving
             events.append(Event("equilibrium", obs.step, xy(obs.position),
                                 f"no progress over {self.params.eq_window_s:g} s, |F| = "
                                 f"{float(np.hypot(*sample.f_total)):.3f} N"
-                                + (f" (the scene moves: wait {self.waits} of {max_waits})" if moving else "")))
-            mx = self.params.max_equilibria
+                                + (f" (a world that moves: wait {self.waits} of {max_waits})" if moving else "")))
             if mx and self.equilibria - self.waits >= mx:
                 give_up = True
             elif self.on_equilibrium(obs, sample, events):

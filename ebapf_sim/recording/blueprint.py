@@ -34,7 +34,7 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
         else:
             contents += [join_path(r, "world/**"), join_path(r, "map/**"), join_path(r, "field/potential"),
                          join_path(r, "field/gradient"), join_path(r, "robot/**"), join_path(r, "sources/**"),
-                         join_path(r, "controller/**")]
+                         join_path(r, "controller/**"), join_path(r, "robots/**")]  # robots/: a fleet's, in compare
     trailed = ("path", "occupancy") if trail_map else ("path",)
     world = rrb.Spatial2DView(
         name="World", origin="/", contents=contents, background=[25, 25, 25],

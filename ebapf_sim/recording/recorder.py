@@ -226,7 +226,8 @@ class RerunRecorder:
         self._view = world.free_bounds()  # the view frames the free space (a ROS map's unknown border is not)
         self._forget = bool(meta.get("forget", False))
         member = bool(FLEET_ROOT.fullmatch(self.root))
-        fleet = [f"robots/{k}" for k in range(len(world.agents))] if world.multi_robot and not member else []
+        fleet = ([join_path(self.root, f"robots/{k}").lstrip("/") for k in range(len(world.agents))]
+                 if world.multi_robot and not member else [])
         if self._owns_stream:
             self._stream = _new_stream(self.recording_id)
             bp = (build_blueprint(fleet or [self.root], world.bounds, self._view, trail_map=not self._forget)
@@ -365,9 +366,13 @@ class RerunRecorder:
         lw = self._lw = span / 1000.0  # line radius: 0.02 m (0.04 m wide) in a 20 m world
         member = bool(FLEET_ROOT.fullmatch(self.root))
         scene = not member or self._robot == 0  # who logs the world itself
-        tops = ([self.root] + (["world"] if scene else [])) if member else [join_path(self.root, t) for t in FLIPPED]
+        if member:  # y-up once per robot subtree, and once for the scene's world
+            base = FLEET_ROOT.fullmatch(self.root).group(1) or ""
+            tops = ["/" + self.root] + ([join_path(base, "world")] if scene else [])
+        else:
+            tops = [join_path(self.root, t) for t in FLIPPED]
         for top in tops:
-            s.log(join_path("", top) if member else top, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+            s.log(top, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
         if scene:
             s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
                                                 radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)

@@ -41,13 +41,14 @@ ENTITY_PATHS: dict[str, str] = {
 entity per mover). In a ``[[robots]]`` world robot ``K``'s root is ``robots/K`` and
 :func:`entity_path` maps its entities to ``/robots/K/...``: see :data:`FLEET_ROOT`."""
 
-FLEET_ROOT = re.compile(r"robots/\d+")
+FLEET_ROOT = re.compile(r"(?:(.+)/)?robots/\d+")
 """Entity roots of the robots of a ``[[robots]]`` world. Under such a root the robot's own entities drop
 their ``robot`` level (``/robots/K``, ``/robots/K/path``, ``/robots/K/scan``, ``/robots/K/forces/total``),
 its start and goal drop ``world`` (``/robots/K/start``), the rest keep their paths below the root
 (``/robots/K/map/occupancy``, ``/robots/K/metrics/speed``, ``/robots/K/field/potential``,
 ``/robots/K/sources``, ``/robots/K/events``), and the scene's ``bounds``, ``obstacles`` and ``movers``
-stay at ``/world``."""
+stay at ``/world`` (each under the recording's own root, if any: ``/ebapf/robots/K`` in a ``compare``
+recording)."""
 SCENE_KEYS = ("bounds", "obstacles", "movers")
 
 METRICS = ("distance_to_goal", "speed", "force", "clearance")
@@ -84,9 +85,10 @@ def entity_path(key: str, root: str = "") -> str:
     """The absolute entity path of ``key`` (a key of :data:`ENTITY_PATHS`) under ``root``
     (a :data:`FLEET_ROOT` maps as documented there)."""
     rel = ENTITY_PATHS[key]
-    if root and FLEET_ROOT.fullmatch(root):
+    fleet = FLEET_ROOT.fullmatch(root) if root else None
+    if fleet:
         if key in SCENE_KEYS:
-            return "/" + rel
+            return join_path(fleet.group(1) or "", rel)
         if rel == "robot":
             return "/" + root
         for top in ("robot/", "world/"):
