@@ -16,7 +16,8 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
     A 2D world view (world, map, field image and gradient, robot, path, scan, forces, sources) of
     every root overlaid, y up, framing ``view`` (default: the world's ``bounds``); a 3D view of each
     root's potential surface over the bounds; the metrics; the event log. The robots of a
-    ``[[robots]]`` world (roots ``robots/K``) share one 2D view and have no 3D view. ``trail_map``:
+    ``[[robots]]`` world (roots ``robots/K``) share one 2D view, which shows robot 0's field image (the others'
+are in the file, hidden), and have no 3D view. ``trail_map``:
     the map's cells accumulate up to the cursor (a hits-only map logs only new cells; a forgetting map
     logs snapshots, shown latest-at).
     """
@@ -27,10 +28,10 @@ def build_blueprint(roots: Sequence[str], bounds: Sequence[float],
                                   end=rrb.TimeRangeBoundary.cursor_relative(seq=0))
     contents = ["/world/**"] if fleet else []
     for r in roots:
-        if fleet:
+        if fleet:  # every robot, and robot 0's field (each robot's own field overlaid would hide the scene)
+            field = [f"/{r}/field/potential", f"/{r}/field/gradient"] if r == roots[0] else []
             contents += [f"/{r}", f"/{r}/path", f"/{r}/scan/**", f"/{r}/forces/**", f"/{r}/start", f"/{r}/goal",
-                         f"/{r}/map/**", f"/{r}/field/potential", f"/{r}/field/gradient", f"/{r}/sources/**",
-                         f"/{r}/controller/**"]
+                         f"/{r}/map/**", *field, f"/{r}/sources/**", f"/{r}/controller/**"]
         else:
             contents += [join_path(r, "world/**"), join_path(r, "map/**"), join_path(r, "field/potential"),
                          join_path(r, "field/gradient"), join_path(r, "robot/**"), join_path(r, "sources/**"),
