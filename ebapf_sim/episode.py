@@ -334,7 +334,13 @@ class Episode:
             if total != agent.contacts_seen:
                 agent.contacts_seen = total
                 at = (float(obs.position[0]), float(obs.position[1]))
-                events.append(Event("contact", step, at, f"contact #{total} with {self._touched(agent)}"))
+                closing = self.sim.closing.pop(agent.index, None)
+                detail = f"contact #{total} with {self._touched(agent)}"
+                data: tuple = ()
+                if closing is not None:
+                    detail += f" (closing in: the robot at {closing[0]:.2f} m/s, the other at {closing[1]:.2f} m/s)"
+                    data = (("robot_closing_mps", closing[0]), ("other_closing_mps", closing[1]))
+                events.append(Event("contact", step, at, detail, data))
             if self._recording:
                 self._record(agent, obs, cmd, trace, events)
             pos = obs.position

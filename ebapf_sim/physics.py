@@ -91,6 +91,9 @@ class Simulation:
         self._radius = [a.robot.radius_m for a in world.agents]
         self.contacts_by_kind = np.zeros((n, 3), dtype=np.int64)
         self._touching_kind = np.zeros((n, 3), dtype=np.int64)
+        self.closing: dict[int, tuple[float, float]] = {}
+        """Per robot, at its last contact with a mover or a robot: ``(robot's, other's)`` speed towards the
+        other along the contact normal (m/s): a person walking into a waiting robot is ``(0, v)``."""
 
         def begin(arbiter, space, data) -> None:
             self._touch(arbiter, +1)
@@ -114,6 +117,8 @@ class Simulation:
             self._touching_kind[k, kind] = now
             if before == 0 and now == 1:
                 self.contacts_by_kind[k, kind] += 1
+                if kind:  # a mover or a robot: who was closing in on whom, along the contact normal
+                    self.closing[k] = _closing_speeds(me, other, arbiter)
 
     @staticmethod
     def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
@@ -233,3 +238,17 @@ def _segment(body: pymunk.Body, a, b, collision_type: int) -> pymunk.Segment:
     seg.collision_type = collision_type
     seg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
     return seg
+
+
+def _closing_speeds(me: pymunk.Shape, other: pymunk.Shape, arbiter) -> tuple[float, float]:
+    """``(me towards other, other towards me)`` speeds (m/s) along the normal from my centre to the contact."""
+    pts = arbiter.contact_point_set.points
+    c = me.body.position
+    p = pts[0].point_a if pts else other.body.position
+    nx, ny = p.x - c.x, p.y - c.y
+    d = math.hypot(nx, ny)
+    if d == 0.0:
+        return 0.0, 0.0
+    nx, ny = nx / d, ny / d
+    vm, vo = me.body.velocity, other.body.velocity
+    return vm.x * nx + vm.y * ny, -(vo.x * nx + vo.y * ny)
