@@ -1,9 +1,31 @@
-"""Checks on output files, made before anything is written (so a bad path fails before the work starts)."""
+"""Output files: checks made before anything is written (so a bad path fails before the work starts),
+and :class:`OutputWriteError`, the one error a write that fails later (a full disk) becomes."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 from pathlib import Path
+
+WRITE_FAILURE_EXIT = 1
+"""The exit status of a command whose output could not be written (bad input is 2, an interrupt 130)."""
+
+
+class OutputWriteError(OSError):
+    """An output file that could not be written (full disk, I/O error, device gone).
+
+    ``str()`` is one line: ``PATH: WHAT (OS error)[TAIL]``, e.g.
+    ``out.rrd: cannot write the recording (No space left on device); the incomplete recording was removed``.
+    """
+
+    def __init__(self, path: str | os.PathLike, cause: OSError, *, what: str = "cannot write", tail: str = ""):
+        super().__init__(cause.errno, cause.strerror or str(cause), os.fspath(path))
+        self.path, self.cause, self.what, self.tail = Path(path), cause, what, tail
+
+    def __str__(self) -> str:
+        reason = os.strerror(self.errno) if self.errno else str(self.cause)
+        return f"{self.path}: {self.what} ({reason}){self.tail}"
 
 
 class UnwritablePathError(ValueError):
@@ -11,7 +33,11 @@ class UnwritablePathError(ValueError):
 
 
 def check_writable(path: str | os.PathLike) -> Path:
-    """Check, without writing anything, that a file can be created or overwritten at ``path``.
+    """Check, without changing anything, that a file can be created or overwritten at ``path``.
+
+    Beyond the permission checks, the file is really opened for writing (created and removed again
+    when it did not exist; opened without truncation when it does), so that ``/proc/x``, ``/sys/x``
+    or a read-only device fail here, before any work, rather than when the output is written.
 
     Args:
         path: the file (it may exist; relative paths are relative to the current directory).
@@ -36,4 +62,21 @@ def check_writable(path: str | os.PathLike) -> Path:
         raise UnwritablePathError(f"{p}: directory {parent} is not writable")
     if p.exists() and not os.access(p, os.W_OK):
         raise UnwritablePathError(f"{p}: file is not writable")
+    _probe(p)
     return p
+
+
+def _probe(p: Path) -> None:
+    existed = p.exists()
+    flags = os.O_WRONLY | (0 if existed else os.O_CREAT | os.O_EXCL) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(p, flags, 0o644)
+    except FileExistsError:  # created meanwhile by someone else: it exists, writable or not
+        return
+    except OSError as exc:
+        raise UnwritablePathError(f"{p}: cannot be written ({exc.strerror or errno.errorcode.get(exc.errno, exc)})"
+                                  ) from None
+    os.close(fd)
+    if not existed:
+        with contextlib.suppress(OSError):
+            p.unlink()

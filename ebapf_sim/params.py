@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params, param_names
 from ebapf_sim.controllers.registry import canonical_name, canonical_params
+from ebapf_sim.limits import LIMITS, check, describe
 from ebapf_sim.validate import require_positive
 from ebapf_sim.world import WorldSpec
 
@@ -82,25 +84,90 @@ def split_params(controller: str, overrides: Mapping[str, Any] | None,
     Raises :class:`ParamError` with a one-line message on an unknown key, a bad value, or an alias
     given together with its canonical name.
     """
-    merged: dict[str, Any] = _world_table(controller, world) if world is not None else {}
-    merged.update(canonical_params(overrides))
+    from_world: dict[str, str] = {}  # canonical name -> the key as the world file writes it
+    merged: dict[str, Any] = {}
+    if world is not None:
+        merged = _world_table(controller, world)
+        written = {canonical_name(k): k for k, _ in world.controller}
+        from_world = {k: written[k] for k in merged}
+    given = canonical_params(overrides)
+    for k in given:
+        from_world.pop(k, None)
+    merged.update(given)
+    try:
+        sim, ctrl = _build(controller, merged)
+    except ParamError as exc:  # name the world file when the bad value is its own
+        m = re.match(r"(\w+): (.*)", str(exc))
+        if world is not None and m and m.group(1) in from_world:
+            raise ParamError(f"{world.source}: controller.{from_world[m.group(1)]}: {m.group(2)}") from None
+        raise
+    if world is not None:
+        check_sizes(sim, world)
+    return sim, ctrl
+
+
+def _build(controller: str, merged: dict[str, Any]) -> tuple[SimParams, Any]:
+    """``(SimParams, controller params)`` from canonical ``merged`` values, every given number in its range."""
     sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
     coerced = {}
     for k, v in sim_kw.items():
         typ = int if k in ("substeps", "max_steps") else float
         ok = isinstance(v, str) or (isinstance(v, int | float) and not isinstance(v, bool)
-                                    and (typ is float or float(v).is_integer()))
+                                    and (typ is float or _is_integral(v)))
         try:
             if not ok:
                 raise ValueError
             coerced[k] = typ(v)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise ParamError(f"{k}: expected {typ.__name__}, got {v!r}") from None
     try:
         sim = SimParams(**coerced)
+        for k, v in coerced.items():
+            check(k, v)
     except ValueError as exc:
         raise ParamError(str(exc)) from None
     return sim, make_params(controller, merged)
+
+
+def _is_integral(v: float) -> bool:
+    try:
+        return float(v).is_integer()
+    except OverflowError:
+        return False
+
+
+def check_sizes(sim: SimParams, world: WorldSpec) -> None:
+    """Raise :class:`ParamError` when ``sim`` and ``world`` together exceed what the simulator can honour.
+
+    Checked: one substep must move the robot less than its radius; the step budget (automatic or
+    given) and the occupancy grid must stay within :data:`~ebapf_sim.limits.LIMITS`.
+    """
+    r, vmax = world.robot.radius_m, world.robot.max_speed_mps
+    h = sim.dt_s / sim.substeps
+    if vmax * h >= r:
+        raise ParamError(f"dt_s/substeps: {sim.dt_s:g} s / {sim.substeps} lets the robot of {world.source} "
+                         f"(robot.max_speed = {vmax:g} m/s, robot.radius = {r:g} m) move more than its radius per "
+                         f"substep; dt_s/substeps must be < {r / vmax:g} s")
+    budget = sim.max_steps or auto_budget(world, sim.dt_s)
+    if not LIMITS["max_steps"].accepts(budget):
+        raise ParamError(f"max_steps: the automatic budget for {world.source} is {budget:,} steps (its perimeter at "
+                         f"robot.max_speed = {vmax:g} m/s, dt_s = {sim.dt_s:g} s); {describe('max_steps')}: "
+                         "set max_steps")
+    cell = sim.cell_m or auto_cell(world)
+    cells = math.ceil(world.width / cell - 1e-9) * math.ceil(world.height / cell - 1e-9)
+    if not LIMITS["grid_cells"].accepts(cells):
+        what = f"cell_m = {cell:g} m" if sim.cell_m else f"the automatic cell_m = {cell:g} m (robot.radius)"
+        raise ParamError(f"cell_m: {what} gives {cells:,} grid cells over the bounds of {world.source}; the grid "
+                         f"{describe('grid_cells')} (raise cell_m)")
+
+
+def check_recording_size(sim: SimParams, world: WorldSpec) -> None:
+    """Raise :class:`ParamError` when a recording of the episode could exceed the recorded ray-steps limit."""
+    budget = sim.max_steps or auto_budget(world, sim.dt_s)
+    ray_steps = budget * world.sensor.rays
+    if not LIMITS["recorded_ray_steps"].accepts(ray_steps):
+        raise ParamError(f"--record: {budget:,} steps × {world.sensor.rays} rays = {ray_steps:,} recorded ray-steps "
+                         f"({world.source}); {describe('recorded_ray_steps')}: lower max_steps or sensor.rays")
 
 
 def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:

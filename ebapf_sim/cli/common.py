@@ -14,6 +14,8 @@ from rich.table import Table
 
 from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import controller_class
+from ebapf_sim.fileio import WRITE_FAILURE_EXIT
+from ebapf_sim.limits import OPTIMAL_NOTE_VERTICES
 from ebapf_sim.world import WorldError, WorldSpec
 from ebapf_sim.world import open_world as open_world_file
 
@@ -39,6 +41,23 @@ def fail(message: str) -> typer.Exit:
     """Print ``error: MESSAGE`` (one line) to stderr; the exit (status 2) to raise."""
     err.print(f"error: {message}", markup=False, soft_wrap=True)
     return typer.Exit(2)
+
+
+def write_failed(exc: OSError) -> typer.Exit:
+    """Print ``error: PATH: what (OS error)`` (one line) for an output that could not be written; the exit
+    (status :data:`~ebapf_sim.fileio.WRITE_FAILURE_EXIT`, 1) to raise."""
+    text = str(exc) if exc.filename is None or str(exc.filename) in str(exc) else \
+        f"{exc.filename}: {exc.strerror or exc}"
+    err.print(f"error: {' '.join(text.split())}", markup=False, soft_wrap=True)
+    return typer.Exit(WRITE_FAILURE_EXIT)
+
+
+def note_optimal(world: WorldSpec) -> None:
+    """Say on stderr, before it starts, that the optimal-path reference of a big world may take a while."""
+    vertices = sum(len(ring) for o in world.obstacles for ring in o.rings)
+    if vertices > OPTIMAL_NOTE_VERTICES:
+        err.print(f"note: {world.name} has {vertices:,} obstacle vertices: the optimal-path reference may take "
+                  "minutes (Ctrl-C stops it)", markup=False, soft_wrap=True)
 
 
 _MAPS = "Grid maps (.map, .yaml)"

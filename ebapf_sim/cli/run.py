@@ -23,12 +23,16 @@ from ebapf_sim.cli.common import (
     err,
     fail,
     map_options,
+    note_optimal,
     open_world,
     out,
     parse_sets,
     progress,
+    write_failed,
 )
 from ebapf_sim.controllers import ParamError
+from ebapf_sim.controllers.registry import canonical_name
+from ebapf_sim.fileio import OutputWriteError
 from ebapf_sim.signals import sigterm_as_interrupt
 from ebapf_sim.world import WorldError
 
@@ -38,7 +42,7 @@ def run(
                                         "(MovingAI .map, ROS .yaml; see the map options).")],
     controller: Annotated[str, typer.Option("--controller", "-c", help="Controller name: "
                                             "apf | ebapf | ... (see `ebapf controllers`).")] = "ebapf",
-    seed: Annotated[int, typer.Option(help="Episode seed (drives sensor noise and the sources).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Episode seed (drives sensor noise and the sources).")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="Control steps before giving up (default: automatic, "
                                                   "at least 4000; the max_steps parameter).",
                                                   min=1)] = None,
@@ -52,14 +56,21 @@ def run(
 ) -> None:
     """Run one episode and print its result."""
     from ebapf_sim.episode import run_episode, split_params
+    from ebapf_sim.optimal import optimal_length
+    from ebapf_sim.params import check_recording_size
 
     try:
         w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
                                             radius_m=radius_m, rays=rays, range_m=range_m))
         overrides = parse_sets(set_)
         if max_steps is not None:
+            given = next((k for k in overrides if canonical_name(k) == "max_steps"), None)
+            if given is not None:
+                raise BadInput(f"--max-steps and --set {given}: both set max_steps; give one of them")
             overrides["max_steps"] = str(max_steps)
-        split_params(controller, overrides, w)  # validate everything before any file is touched
+        sim, _ = split_params(controller, overrides, w)  # validate everything before any file is touched
+        if record is not None:
+            check_recording_size(sim, w)
         recorder, path = _open_recorder(record, w.name, controller, seed) if record is not None else (None, None)
     except (BadInput, ParamError) as exc:
         raise fail(str(exc)) from None
@@ -67,11 +78,15 @@ def run(
     with sigterm_as_interrupt(), progress("steps", enabled=not json_out) as show:
         tick = None if show is None else (lambda step: show(step, 0) if step % 50 == 0 else None)
         try:
-            res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick,
-                              compute_optimal=True)
+            res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick)
+            note_optimal(w)
+            res.optimal_length_m = optimal_length(w)
         except KeyboardInterrupt:
-            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if path else "stopped"))
+            kept = recorder is not None and recorder.begun and path is not None and path.exists()
+            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if kept else "stopped"))
             raise typer.Exit(130) from None
+        except OutputWriteError as exc:
+            raise write_failed(exc) from None
         except (ParamError, WorldError) as exc:  # a check that needs the world and the robot together
             raise fail(str(exc)) from None
     d = res.as_dict()

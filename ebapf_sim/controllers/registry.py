@@ -7,6 +7,7 @@ import difflib
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar, overload
 
+from ebapf_sim.limits import LIMITS, check
 from ebapf_sim.validate import did_you_mean
 
 _REGISTRY: dict[str, type] = {}
@@ -140,7 +141,8 @@ def _coerce(field: dataclasses.Field, raw: Any, cname: str) -> Any:
 def make_params(name: str, overrides: Mapping[str, Any] | None = None):
     """The named controller's parameters with ``overrides`` (strings or values) applied and validated.
 
-    Keys are canonical names or their :data:`PARAM_ALIASES`.
+    Keys are canonical names or their :data:`PARAM_ALIASES`; every number given must lie in its
+    documented range (:data:`ebapf_sim.limits.LIMITS`).
     """
     cls = controller_class(name)
     flds = {f.name: f for f in dataclasses.fields(cls.Params)}
@@ -152,9 +154,13 @@ def make_params(name: str, overrides: Mapping[str, Any] | None = None):
                              f"{param_hint(key, flds)}")
         kwargs[canon] = _coerce(flds[canon], raw, name)
     try:
-        return cls.Params(**kwargs)
+        params = cls.Params(**kwargs)
+        for key in kwargs:  # after the dataclass's own checks, whose messages say what a value must be
+            if key in LIMITS:
+                check(key, getattr(params, key))
     except ValueError as exc:
         raise ParamError(str(exc)) from None
+    return params
 
 
 def make_controller(name: str, overrides: Mapping[str, Any] | None = None):

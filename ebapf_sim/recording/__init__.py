@@ -101,6 +101,7 @@ from ebapf_sim.recording.recorder import (
     default_record_path,
     default_recording_id,
 )
+from ebapf_sim.recording.sink import RecordingWriteError
 from ebapf_sim.recording.style import (
     ENTITY_PATHS,
     FORCE_M_PER_N,
@@ -117,7 +118,8 @@ from ebapf_sim.recording.style import (
 
 __all__ = [
     "APP_ID", "BATCH_STEPS", "ENTITY_PATHS", "FORCE_MAX_M", "FORCE_M_PER_N", "GRADIENT_REF_N", "METRICS",
-    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "RecordingData", "RecordingPathError", "RerunRecorder", "SharedRecording",
+    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "RecordingData", "RecordingPathError", "RecordingWriteError", "RerunRecorder",
+    "SharedRecording",
     "build_blueprint", "check_record_path", "default_record_path", "default_recording_id", "entity_path",
     "force_arrows", "grid_triangles", "read_component", "read_recording", "viridis",
 ]

@@ -19,6 +19,7 @@ import ebapf_sim
 from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.recording.blueprint import build_blueprint
 from ebapf_sim.recording.buffer import BATCH_STEPS, StepBuffer
+from ebapf_sim.recording.sink import FileSink, RecordingWriteError
 from ebapf_sim.recording.style import (
     C_BOUNDS,
     C_CONTROLLER,
@@ -143,8 +144,10 @@ class RerunRecorder:
         self._blueprint = blueprint
         self._stream = stream
         self._owns_stream = stream is None
+        self._sink: FileSink | None = None
         self._begun = False
         self._closed = False
+        self._failed = False
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -176,6 +179,11 @@ class RerunRecorder:
     def stream(self) -> rr.RecordingStream | None:
         """The recording stream (created at :meth:`begin` unless one was given)."""
         return self._stream
+
+    @property
+    def begun(self) -> bool:
+        """Whether :meth:`begin` has opened the recording (its file exists from then on, until a write error)."""
+        return self._begun and not self._failed
 
     @property
     def bounds(self) -> tuple[float, ...] | None:
@@ -215,7 +223,8 @@ class RerunRecorder:
         if self._owns_stream:
             self._stream = _new_stream(self.recording_id)
             bp = build_blueprint([self.root], world.bounds, self._view) if self._blueprint else None
-            self._stream.save(self.path, default_blueprint=bp)
+            self._sink = _open_sink(self.path)
+            self._sink.attach(self._stream, default_blueprint=bp)
             self._stream.send_recording_name(f"{world.name} / {controller} / seed {seed}")
         self._begun = True
         self._goal = (float(world.goal.position[0]), float(world.goal.position[1]))
@@ -258,6 +267,9 @@ class RerunRecorder:
         """
         if not self._begun or self._closed:
             return
+        if self._failed:  # a write failed: nothing more to log; close() removes the file and says why
+            self.close()
+            return
         try:
             self._log_final(result, final_events)
             self._flush()
@@ -270,7 +282,9 @@ class RerunRecorder:
     def close(self) -> None:
         """Send what is buffered and finalise the file (idempotent).
 
-        A recorder writing into a shared stream only flushes its buffer.
+        A recorder writing into a shared stream only flushes its buffer. Raises
+        :class:`~ebapf_sim.recording.sink.RecordingWriteError` when the file could not be written
+        completely; the file is then removed.
         """
         if self._closed:
             return
@@ -282,6 +296,8 @@ class RerunRecorder:
         finally:
             if self._owns_stream and self._stream is not None:
                 self._stream.disconnect()
+                if self._sink is not None:
+                    self._sink.finish()
 
     # -- static content -------------------------------------------------------------------------
     def _p(self, key: str) -> str:
@@ -468,9 +484,14 @@ class RerunRecorder:
         buf = self._buf
         if buf is None or buf.n == 0:
             return
-        for entity, indexes, columns in buf.batches(self.root):
+        batches = list(buf.batches(self.root))  # fresh copies; cleared before sending, so an interrupt
+        buf.clear()                             # during the send cannot make close() send the batch again
+        for entity, indexes, columns in batches:
             self._stream.send_columns(entity, indexes, columns)
-        buf.clear()
+        sink = self._sink
+        if sink is not None and sink.error is not None:
+            self._failed = True
+            sink.check()
 
 
 class SharedRecording:
@@ -497,7 +518,8 @@ class SharedRecording:
         self.field_every = field_every
         self._blueprint = blueprint
         self._stream = _new_stream(recording_id)
-        self._stream.save(self.path)
+        self._sink = _open_sink(self.path)
+        self._sink.attach(self._stream)
         self._recorders: list[RerunRecorder] = []
         self._closed = False
 
@@ -531,12 +553,21 @@ class SharedRecording:
                                                             first.view_bounds))
         finally:
             self._stream.disconnect()
+            self._sink.finish()
 
     def __enter__(self) -> SharedRecording:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open_sink(path: Path) -> FileSink:
+    """The file a recording writes (:class:`RecordingWriteError` when it cannot even be created)."""
+    try:
+        return FileSink(path)
+    except OSError as exc:
+        raise RecordingWriteError(path, exc, removed=False) from None
 
 
 def _new_stream(recording_id: str) -> rr.RecordingStream:

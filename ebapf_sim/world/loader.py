@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 from shapely.validation import explain_validity
 
+from ebapf_sim.limits import LIMITS, describe
 from ebapf_sim.validate import did_you_mean
 from ebapf_sim.world.spec import (
     CIRCLE_SEGMENTS,
@@ -52,9 +53,29 @@ def load_world(path: str | os.PathLike) -> WorldSpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise WorldError(source, "toml", str(exc)) from None
+    except RecursionError:  # thousands of nested arrays or inline tables
+        raise WorldError(source, "toml", f"nested too deeply ({describe('file.depth')})") from None
     if not data:
         raise WorldError(source, "file", "empty world file")
+    depth = _depth(data)
+    if not LIMITS["file.depth"].accepts(depth):
+        raise WorldError(source, "toml", f"nested {depth} levels deep ({describe('file.depth')})")
     return world_from_dict(data, source=source)
+
+
+def _depth(data: object) -> int:
+    """How deeply tables and arrays nest in ``data`` (a scalar is 0), without recursion."""
+    deepest, todo = 0, [(data, 1)]
+    while todo:
+        item, level = todo.pop()
+        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        if children is None:
+            continue
+        deepest = max(deepest, level)
+        if level > LIMITS["file.depth"].hi:
+            return level
+        todo.extend((c, level + 1) for c in children if isinstance(c, dict | list))
+    return deepest
 
 
 def read_text(source: str) -> str:
@@ -66,6 +87,9 @@ def read_text(source: str) -> str:
     if not file.exists():
         raise WorldError(source, "file", "no such file")
     try:
+        size = file.stat().st_size
+        if size > LIMITS["file.bytes"].hi:
+            raise WorldError(source, "file", f"{size:,} bytes: too large ({describe('file.bytes')})")
         raw = file.read_bytes()
     except OSError as exc:
         raise WorldError(source, "file", f"cannot read ({exc.strerror or exc})") from None
@@ -145,6 +169,22 @@ _non_negative = _bounded(lambda x: x >= 0, ">= 0")
 _fov = _bounded(lambda x: 0 < x <= 360, "in (0, 360]")
 
 
+def _limited(convert, limit: str):
+    """``convert``, then the documented range ``LIMITS[limit]`` (:mod:`ebapf_sim.limits`)."""
+
+    def checked(value: object, key: str):
+        number = convert(value, key)
+        if not LIMITS[limit].accepts(number):
+            raise _Invalid(key, f"{describe(limit)} (got {_shown(value)})")
+        return number
+
+    return checked
+
+
+def _shown(value: object) -> str:
+    return f"{float(value):g}" if isinstance(value, int) and abs(value) >= 10**12 else str(value)
+
+
 def _count(value: object, key: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise _Invalid(key, f"expected an integer, got {_describe(value)}")
@@ -202,12 +242,14 @@ def _fields(value: object, key: str, spec: dict, required=()) -> dict:
             if name in table}
 
 
-_ROBOT = {"start": ("start", _pair), "radius": ("radius_m", _positive), "mass": ("mass_kg", _positive),
-          "max_speed": ("max_speed_mps", _positive), "max_force": ("max_force_n", _positive),
-          "heading_deg": ("heading_deg", _number)}
-_SENSOR = {"rays": ("rays", _count), "range": ("range_m", _positive), "fov_deg": ("fov_deg", _fov),
-           "noise_std": ("noise_std_m", _non_negative)}
-_GOAL = {"position": ("position", _pair), "tolerance": ("tolerance_m", _positive)}
+_ROBOT = {"start": ("start", _pair), "radius": ("radius_m", _limited(_positive, "robot.radius")),
+          "mass": ("mass_kg", _limited(_positive, "robot.mass")),
+          "max_speed": ("max_speed_mps", _limited(_positive, "robot.max_speed")),
+          "max_force": ("max_force_n", _limited(_positive, "robot.max_force")),
+          "heading_deg": ("heading_deg", _limited(_number, "robot.heading_deg"))}
+_SENSOR = {"rays": ("rays", _limited(_count, "sensor.rays")), "range": ("range_m", _limited(_positive, "sensor.range")),
+           "fov_deg": ("fov_deg", _fov), "noise_std": ("noise_std_m", _limited(_non_negative, "sensor.noise_std"))}
+_GOAL = {"position": ("position", _pair), "tolerance": ("tolerance_m", _limited(_positive, "goal.tolerance"))}
 _TOP = ("name", "description", "bounds", "robot", "sensor", "goal", "obstacles", "controller")
 
 FILE_KEYS: dict[str, tuple[tuple[str, str], ...]] = {
@@ -225,16 +267,23 @@ def _parse(data: object, source: str) -> WorldSpec:
         raise _Invalid("name", "must be a non-empty string")
     description = _string(data.get("description", ""), "description")
     bounds = _vector(data["bounds"], "bounds", 4)
+    for i, v in enumerate(bounds):
+        if not LIMITS["bounds"].accepts(v):
+            raise _Invalid("bounds", f"item [{i}] {describe('bounds')} (got {v:g})")
     for axis, lo, hi in (("x", bounds[0], bounds[2]), ("y", bounds[1], bounds[3])):
         if hi <= lo:
             message = f"{axis}max must be > {axis}min (got {axis}min={lo:g}, {axis}max={hi:g})"
             raise _Invalid("bounds", message)
+        if not LIMITS["bounds.size"].accepts(hi - lo):
+            raise _Invalid("bounds", f"the {'width' if axis == 'x' else 'height'} {describe('bounds.size')} "
+                                     f"(got {hi - lo:g})")
     robot = RobotSpec(**_fields(data["robot"], "robot", _ROBOT, ("start",)))
     sensor = SensorSpec(**_fields(data.get("sensor", {}), "sensor", _SENSOR))
     goal = GoalSpec(**_fields(data["goal"], "goal", _GOAL, ("position",)))
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list | tuple):
         raise _Invalid("obstacles", f"expected an array of tables, got {_describe(obstacles)}")
+    _check_sizes(obstacles)
     world = WorldSpec(
         name=name, description=description, bounds=bounds, robot=robot, sensor=sensor, goal=goal,
         obstacles=tuple(_obstacle(o, f"obstacles[{i}]", bounds) for i, o in enumerate(obstacles)),
@@ -242,6 +291,20 @@ def _parse(data: object, source: str) -> WorldSpec:
     _check_placement(world, world.robot.start, "robot.start")
     _check_placement(world, world.goal.position, "goal.position")
     return world
+
+
+def _check_sizes(obstacles: list | tuple) -> None:
+    """The documented limits on the number of obstacles and of their vertices, checked before any geometry."""
+    if not LIMITS["obstacles"].accepts(len(obstacles)):
+        raise _Invalid("obstacles", f"{len(obstacles):,} obstacles: the count {describe('obstacles')}")
+    total = 0
+    for o in obstacles:
+        if not isinstance(o, dict):
+            continue  # reported with its key by _obstacle
+        rings = [o.get("polygon")] + (list(o["holes"]) if isinstance(o.get("holes"), list) else [])
+        total += sum(len(r) for r in rings if isinstance(r, list)) + (CIRCLE_SEGMENTS if "circle" in o else 0)
+    if total > LIMITS["obstacles.vertices"].hi:
+        raise _Invalid("obstacles", f"{total:,} vertices in all: the total {describe('obstacles.vertices')}")
 
 
 def _controller(value: object) -> tuple[tuple[str, float | int | str | bool], ...]:
