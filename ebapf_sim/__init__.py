@@ -12,13 +12,18 @@ The public API::
     ebapf_sim.controller_names()                                    # the registry
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from ebapf_sim import signals as _signals
 
-from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_controller, register
-from ebapf_sim.episode import Episode, EpisodeResult, PhaseTimer, StepResult, run_episode
-from ebapf_sim.params import SimParams
-from ebapf_sim.types import Command, Controller, ControlTrace, Event, Observation, TaskInfo, Viz
-from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict
+if _signals.started_as_cli():  # before the heavy imports: a signal during them is "interrupted", exit 130
+    _signals.cli_startup()
+
+from importlib.metadata import PackageNotFoundError, version  # noqa: E402
+
+from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_controller, register  # noqa: E402
+from ebapf_sim.episode import Episode, EpisodeResult, PhaseTimer, StepResult, run_episode  # noqa: E402
+from ebapf_sim.params import SimParams  # noqa: E402
+from ebapf_sim.types import Command, Controller, ControlTrace, Event, Observation, TaskInfo, Viz  # noqa: E402
+from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict  # noqa: E402
 
 try:
     __version__ = version("ebapf_sim")

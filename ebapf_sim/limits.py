@@ -126,11 +126,12 @@ LIMITS: dict[str, Limit] = {
     "vt_timeout_s": Limit(0, 3_600, "s", lo_open=True),
     "vt_reach_m": Limit(0, 10_000, "m", lo_open=True),
     # -- derived sizes (checked once the world and the parameters are known) ---------------------
-    "grid_cells": Limit(1, 2**24, "cells", integer=True, why="the occupancy grid: (width/cell_m) × (height/cell_m)"),
+    "grid_cells": Limit(1, 2**26, "cells", integer=True,
+                        why="the occupancy grid, 1 byte a cell: (width/cell_m) × (height/cell_m)"),
     "recorded_ray_steps": Limit(1, 50_000_000, "ray-steps", integer=True,
                                 why="a recording: max_steps × rays (about 35 bytes each in the .rrd)"),
     # -- command-line sizes ----------------------------------------------------------------------
-    "generate.size": Limit(8, 200, "m", why="`worlds generate --size`"),
+    "generate.size": Limit(8, 100, "m", why="`worlds generate --size` (clutter at 100 m: 1/4 of the time at 200 m)"),
 }
 """Name -> accepted range. World keys by their dotted path (``robot.mass``), parameters by their
 canonical name (``kv``), derived sizes and command-line values by a descriptive name."""

@@ -145,7 +145,7 @@ def check_sizes(sim: SimParams, world: WorldSpec) -> None:
     r, vmax = world.robot.radius_m, world.robot.max_speed_mps
     h = sim.dt_s / sim.substeps
     if vmax * h >= r:
-        raise ParamError(f"dt_s/substeps: {sim.dt_s:g} s / {sim.substeps} lets the robot of {world.source} "
+        raise ParamError(f"dt_s/substeps too large: {sim.dt_s:g} s / {sim.substeps} lets the robot of {world.source} "
                          f"(robot.max_speed = {vmax:g} m/s, robot.radius = {r:g} m) move more than its radius per "
                          f"substep; dt_s/substeps must be < {r / vmax:g} s")
     budget = sim.max_steps or auto_budget(world, sim.dt_s)

@@ -308,6 +308,9 @@ def test_check_out_path(tmp_path):
     out.write_text("x\n")
     with pytest.raises(bench.BenchError, match="--resume"):
         bench.check_out_path(out, resume=False, force=False)
+    with pytest.raises(bench.BenchError, match="not the result file of a sweep"):  # "x" is no result header
+        bench.check_out_path(out, resume=True, force=False)
+    out.write_text(",".join(bench.ROW_FIELDS) + "\n")
     bench.check_out_path(out, resume=True, force=False)
     bench.check_out_path(out, resume=False, force=True)
     with pytest.raises(bench.BenchError, match="missing does not exist"):

@@ -26,7 +26,8 @@ HOMES = {
 NOWHERE = ("random",)
 """Never imported, in the package, the tests or the tools (randomness is an explicit numpy Generator)."""
 
-CONTROLLERS_MAY_IMPORT = ("controllers", "field", "geometry", "grid", "planning", "sensors", "types", "validate")
+CONTROLLERS_MAY_IMPORT = ("controllers", "field", "geometry", "grid", "limits", "planning", "sensors", "types",
+                          "validate")
 """The only ``ebapf_sim`` modules a controller may import: the map, the field and plain records."""
 
 RECORDING_MAY_NOT_IMPORT = ("controllers", "episode", "physics", "cli", "bench")

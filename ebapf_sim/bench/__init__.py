@@ -48,6 +48,8 @@ from ebapf_sim.bench.plan import (
 from ebapf_sim.bench.plot import check_plot_path, plot_available, plot_summary
 from ebapf_sim.bench.results import (
     ResultWriter,
+    Skipped,
+    check_csv_header,
     check_out_path,
     check_sweep,
     comparable,
@@ -64,8 +66,9 @@ from ebapf_sim.bench.results import (
 from ebapf_sim.bench.stats import GroupSummary, summarize, summarize_group, wilson_interval
 
 __all__ = [
-    "BACKENDS", "ROW_FIELDS", "SUITES", "THREAD_ENV", "BenchError", "GroupSummary", "ResultWriter", "Task",
-    "canonical_overrides", "check_backend", "check_keys", "check_out_path", "check_plot_path", "check_sweep",
+    "BACKENDS", "ROW_FIELDS", "SUITES", "THREAD_ENV", "BenchError", "GroupSummary", "ResultWriter", "Skipped",
+    "Task", "canonical_overrides", "check_backend", "check_csv_header", "check_keys", "check_out_path",
+    "check_plot_path", "check_sweep",
     "comparable", "controller_keys", "error_row", "finished_rows", "jsonable_row", "jsonl_path", "open_sweep",
     "param_sets", "params_json", "plan_tasks", "plot_available", "plot_summary", "ray_available", "read_rows",
     "resume", "rewrite_results", "row_key", "run_serial", "run_sweep", "run_task", "suite_files", "summarize",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import io
 import json
 import math
@@ -20,7 +21,7 @@ from typing import Any
 
 from ebapf_sim.bench.backends import check_backend, open_sweep
 from ebapf_sim.bench.plan import ROW_FIELDS, BenchError, Task, params_json
-from ebapf_sim.fileio import UnwritablePathError, check_writable
+from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable
 
 Row = dict[str, Any]
 
@@ -47,6 +48,8 @@ def check_out_path(csv_path: Path, *, resume: bool, force: bool) -> None:
         if path.exists() and path.stat().st_size and not (resume or force):
             raise BenchError(f"--out: {path} already holds results; continue it with --resume or overwrite "
                              "it with --force")
+    if resume:
+        check_csv_header(csv_path)
 
 
 def check_sweep(csv_path: Path, *, backend: str = "local", address: str | None = None, resume: bool = False,
@@ -74,44 +77,84 @@ def _csv_line(values: Iterable[Any]) -> str:
 
 
 class ResultWriter:
-    """Streams rows to ``FILE.csv`` and ``FILE.jsonl``: each row one whole line, flushed and fsynced.
+    """Streams rows to ``FILE.csv`` and ``FILE.jsonl``: each row one whole line, written and fsynced.
 
     The JSON Lines file is written first (it is what :func:`read_rows` prefers, with types); a
     line is formatted completely before it is written, so an interrupted sweep leaves whole rows.
+    A write that fails (a full disk) truncates both files back to the last whole row and raises
+    :class:`~ebapf_sim.fileio.OutputWriteError`; files this writer created and that hold no row
+    are removed, so no file is left that looks like results but is not.
     """
 
     def __init__(self, csv_path: Path, *, append: bool = False):
         """Open (``append``) or create/truncate both files; write the CSV header to an empty file."""
-        mode = "a" if append else "w"
         self.csv_path = csv_path
-        self._jsonl = jsonl_path(csv_path).open(mode, encoding="utf-8")
-        self._csv = csv_path.open(mode, encoding="utf-8", newline="")
         self.rows = 0
-        if self._csv.tell() == 0:
-            self._put(self._csv, _csv_line(ROW_FIELDS))
+        self._created = not append
+        self._paths = (jsonl_path(csv_path), csv_path)
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC) | getattr(os, "O_CLOEXEC", 0)
+        self._fds: list[int] = []
+        try:
+            for path in self._paths:
+                self._fds.append(os.open(path, flags, 0o644))
+            if os.fstat(self._fds[1]).st_size == 0:
+                self._write_lines(None, _csv_line(ROW_FIELDS))
+        except OSError as exc:
+            self._fail(exc, self._paths[len(self._fds) - 1] if self._fds else self._paths[0])
 
     def write(self, row: Mapping[str, Any]) -> None:
         """Append one row to both files and make it durable."""
-        self._put(self._jsonl, json.dumps(jsonable_row({k: row.get(k) for k in ROW_FIELDS}), allow_nan=False) + "\n")
-        self._put(self._csv, _csv_line(row.get(k) for k in ROW_FIELDS))
+        jl = json.dumps(jsonable_row({k: row.get(k) for k in ROW_FIELDS}), allow_nan=False) + "\n"
+        self._write_lines(jl, _csv_line(row.get(k) for k in ROW_FIELDS))
         self.rows += 1
 
-    @staticmethod
-    def _put(f: io.TextIOBase, line: str) -> None:
-        f.write(line)
-        f.flush()
-        os.fsync(f.fileno())
+    def _write_lines(self, jl: str | None, csv_line: str) -> None:
+        marks = [os.lseek(fd, 0, os.SEEK_END) for fd in self._fds]
+        done = 0
+        try:
+            for fd, line in zip(self._fds, (jl, csv_line), strict=True):
+                if line is not None:
+                    _write_all(fd, line.encode("utf-8"))
+                    os.fsync(fd)
+                done += 1
+        except OSError as exc:
+            for fd, mark in zip(self._fds, marks, strict=True):  # back to the last whole row (needs no space)
+                with contextlib.suppress(OSError):
+                    os.ftruncate(fd, mark)
+            self._fail(exc, self._paths[done])
+
+    def _fail(self, exc: OSError, path: Path) -> None:
+        self.close()
+        if self._created and self.rows == 0:
+            for p in self._paths:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            tail = "; nothing was written (the result files were removed)"
+        else:
+            tail = "; the result files keep their whole rows (finish with --resume)"
+        raise OutputWriteError(path, exc, what="cannot write the results", tail=tail) from None
 
     def close(self) -> None:
         """Close both files."""
-        self._jsonl.close()
-        self._csv.close()
+        fds, self._fds = self._fds, []
+        for fd in fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
 
     def __enter__(self) -> ResultWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        if n == 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        view = view[n:]
 
 
 _CSV_TYPES = {"seed": int, "steps": int, "max_steps": int, "collisions": int, "equilibria": int,
@@ -123,31 +166,134 @@ def _from_csv(raw: Mapping[str, str]) -> Row:
     row: Row = {}
     for k in ROW_FIELDS:
         s = raw.get(k) or ""
-        row[k] = None if s == "" else _CSV_TYPES.get(k, str)(s)
+        try:
+            row[k] = None if s == "" else _CSV_TYPES.get(k, str)(s)
+        except ValueError:  # e.g. a seed "x": left as text, refused by _unusable
+            row[k] = s
     return row
 
 
-def read_rows(csv_path: Path) -> list[Row]:
+_IDENTITY = ("world", "controller", "seed", "params")
+_INT_FIELDS = ("seed", "steps", "collisions", "equilibria", "sources_injected")  # and max_steps, None in old files
+_FLOAT_FIELDS = ("sim_time_s", "path_length_m", "optimal_length_m", "min_clearance_m", "wall_time_s")
+_OUTCOMES = ("reached_goal", "stalled", "timeout", "interrupted")
+
+
+def _unusable(row: object) -> str | None:
+    """Why a row read back cannot be kept (``None``: it can), in a few words."""
+    if not isinstance(row, dict):
+        return f"not a row object ({type(row).__name__})"
+    for k in ("world", "controller"):
+        if not isinstance(row.get(k), str) or not row[k]:
+            return f"no {k}"
+    seed = row.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        return f"seed {seed!r} is not a non-negative integer"
+    params = row.get("params")
+    try:
+        if not isinstance(params, str) or not isinstance(json.loads(params), dict):
+            raise ValueError
+    except ValueError:
+        return f"params {params!r} is not a JSON object"
+    if row.get("error") is not None and not isinstance(row["error"], str):
+        return "error is not text"
+    if row.get("error"):
+        return None  # an error row: its result fields are empty (it is run again anyway)
+    if row.get("outcome") not in _OUTCOMES:
+        return f"outcome {row.get('outcome')!r} is not one of {', '.join(_OUTCOMES)}"
+    if not isinstance(row.get("reached_goal"), bool):
+        return "reached_goal is not true or false"
+    for k in _INT_FIELDS:
+        if isinstance(row.get(k), bool) or not isinstance(row.get(k), int):
+            return f"{k} {row[k]!r} is not an integer"
+    budget = row.get("max_steps")
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int)):
+        return f"max_steps {row['max_steps']!r} is not an integer"
+    for k in _FLOAT_FIELDS:
+        if k in row and row[k] is not None and (isinstance(row[k], bool) or not isinstance(row[k], int | float)):
+            return f"{k} {row[k]!r} is not a number"
+    return None
+
+
+class Skipped:
+    """What reading a result file left out: how many lines, and the first one's place and reason."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: str | None = None
+
+    def add(self, where: str, why: str) -> None:
+        self.count += 1
+        if self.first is None:
+            self.first = f"{where}: {why}"
+
+    def __str__(self) -> str:
+        return f"{self.count} unusable line{'s' if self.count != 1 else ''} (first: {self.first})"
+
+
+def check_csv_header(csv_path: Path) -> None:
+    """Raise :class:`BenchError` if ``csv_path`` exists, is not empty and is not a result file of ``ebapf bench``.
+
+    Its header must name the row identity (world, controller, seed, params) and no column a result
+    row does not have (an older version's file, with fewer columns, is accepted).
+    """
+    if not csv_path.exists() or csv_path.stat().st_size == 0:
+        return
+    with csv_path.open("rb") as f:
+        first = f.readline(1 << 16).decode("utf-8", errors="replace").strip("\r\n")
+    columns = next(csv.reader([first]), [])
+    unknown = [c for c in columns if c not in ROW_FIELDS]
+    if unknown or not set(_IDENTITY) <= set(columns):
+        shown = first if len(first) <= 60 else first[:57] + "..."
+        raise BenchError(f"--out {csv_path}: not the result file of a sweep (its header is {shown!r}); "
+                         "give another --out, or --force to overwrite it")
+
+
+def read_rows(csv_path: Path, skipped: Skipped | None = None) -> list[Row]:
     """The rows a previous sweep wrote: from the JSON Lines file if there is one, else from the CSV.
 
-    A last line without its newline (a sweep killed mid-write) or an unreadable line is skipped; a
-    column the file does not have (written by an older version) is ``None``.
+    A last line without its newline (a sweep killed mid-write) is dropped silently; any other line
+    that is not a usable row (not JSON, not an object, no world or controller, a seed that is not
+    an integer, ``params`` that are not a JSON object, fields of the wrong type, bytes that are not
+    UTF-8) is skipped and counted in ``skipped``. A column the file does not have (written by an
+    older version) is ``None``.
     """
+    skipped = skipped if skipped is not None else Skipped()
     jl = jsonl_path(csv_path)
+    rows: list[Row] = []
     if jl.exists():
-        rows = []
-        for line in jl.read_text(encoding="utf-8").splitlines(keepends=True):
-            if not line.endswith("\n"):
+        lines = jl.read_bytes().split(b"\n")
+        for n, raw in enumerate(lines[:-1], start=1):  # the last item follows the last newline
+            try:
+                obj = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                skipped.add(f"{jl.name} line {n}", "not JSON")
                 continue
-            with contextlib.suppress(ValueError):
-                rows.append({k: json.loads(line).get(k) for k in ROW_FIELDS})
+            why = _unusable(obj)
+            if why is None:
+                rows.append({k: obj.get(k) for k in ROW_FIELDS})
+            else:
+                skipped.add(f"{jl.name} line {n}", why)
         return rows
     if csv_path.exists():
-        text = csv_path.read_text(encoding="utf-8")
+        check_csv_header(csv_path)
+        text = csv_path.read_bytes().decode("utf-8", errors="replace")
         if not text.endswith("\n"):
             text = text[: text.rfind("\n") + 1]
-        return [_from_csv(r) for r in csv.DictReader(io.StringIO(text))]
-    return []
+        try:
+            records = list(csv.DictReader(io.StringIO(text)))
+        except csv.Error as exc:
+            skipped.add(csv_path.name, f"not CSV ({exc})")
+            return []
+        for n, raw in enumerate(records, start=2):
+            row = _from_csv(raw)
+            why = "NUL or unreadable bytes" if any("\ufffd" in (v or "") for v in raw.values() if
+                                                   isinstance(v, str)) else _unusable(row)
+            if why is None:
+                rows.append(row)
+            else:
+                skipped.add(f"{csv_path.name} line {n}", why)
+    return rows
 
 
 def row_key(row: Mapping[str, Any]) -> tuple[str, str, int, str]:
@@ -155,13 +301,14 @@ def row_key(row: Mapping[str, Any]) -> tuple[str, str, int, str]:
     return str(row["world"]), str(row["controller"]), int(row["seed"]), params_json(json.loads(row["params"] or "{}"))
 
 
-def finished_rows(csv_path: Path) -> list[Row]:
+def finished_rows(csv_path: Path, skipped: Skipped | None = None) -> list[Row]:
     """A previous sweep's finished rows (read only): their tasks need not run again.
 
     Error rows are left out (those episodes run again: the error may have been transient, or
-    fixed since), as are partial lines and duplicates (the last row of a key wins).
+    fixed since), as are partial lines, unusable lines (counted in ``skipped``) and duplicates
+    (the last row of a key wins).
     """
-    return list({row_key(r): r for r in read_rows(csv_path) if not r.get("error")}.values())
+    return list({row_key(r): r for r in read_rows(csv_path, skipped) if not r.get("error")}.values())
 
 
 def rewrite_results(csv_path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -177,8 +324,16 @@ def resume(csv_path: Path) -> list[Row]:
     Appending the remaining tasks' rows afterwards gives one row per task.
     """
     rows = finished_rows(csv_path)
-    rewrite_results(csv_path, rows)
+    _rewrite(csv_path, rows)
     return rows
+
+
+def _rewrite(csv_path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    try:
+        rewrite_results(csv_path, rows)
+    except OSError as exc:  # write_atomic left the old file in place
+        raise OutputWriteError(exc.filename or csv_path, exc, what="cannot rewrite the results",
+                               tail="; the result files are unchanged") from None
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -204,14 +359,17 @@ def comparable(row: Mapping[str, Any]) -> Row:
 def run_sweep(tasks: Sequence[Task], out: Path, *, resume: bool = False, force: bool = False, workers: int = 1,
               backend: str = "local", address: str | None = None,
               on_start: Callable[[int, int], None] | None = None,
-              on_row: Callable[[Row], None] | None = None) -> list[Row]:
+              on_row: Callable[[Row], None] | None = None,
+              on_skipped: Callable[[Skipped], None] | None = None) -> list[Row]:
     """Run a sweep, streaming its rows to ``out`` (CSV) and the JSON Lines file beside it.
 
     In order:
 
     1. The options are checked (:func:`check_sweep`); nothing is written on an error.
     2. With ``resume``, the finished rows already in the files (:func:`finished_rows`) are kept,
-       and the tasks they answer are not run again (error rows are).
+       and the tasks they answer are not run again (error rows are). Unusable lines are dropped and
+       passed, counted, to ``on_skipped``; rows of tasks that are not in this plan (another sweep's
+       file) are refused with :class:`BenchError`.
     3. The backend starts (:func:`~ebapf_sim.bench.backends.open_sweep`). Only then are the files
        touched: with ``resume`` both are rewritten to hold the kept rows and appended to, else
        they are created (or, with ``force``, truncated).
@@ -231,23 +389,35 @@ def run_sweep(tasks: Sequence[Task], out: Path, *, resume: bool = False, force: 
         address: Ray cluster address (``ray`` backend).
         on_start: called once the backend is up, before the first row.
         on_row: called with each new row.
+        on_skipped: called once, before the backend starts, when a resumed file had unusable lines.
 
     Returns:
         One row per task, in plan order (kept rows and new ones).
 
     Raises:
-        BenchError: on bad options or a backend that cannot start (nothing written).
+        BenchError: on bad options, another sweep's file or a backend that cannot start (nothing written).
+        OutputWriteError: a result file could not be written (one line naming it and the OS error;
+            the files keep their whole rows, or are removed if they hold none).
     """
     check_sweep(out, backend=backend, address=address, resume=resume, force=force)
     order = {t.key: i for i, t in enumerate(tasks)}
-    kept = finished_rows(out) if resume else None
-    previous = [r for r in kept or [] if row_key(r) in order]
+    skipped = Skipped()
+    kept = finished_rows(out, skipped) if resume else None
+    foreign = [r for r in kept or [] if row_key(r) not in order]
+    if foreign:
+        r = foreign[0]
+        raise BenchError(f"--out {out}: {len(foreign)} of its rows belong to another sweep (e.g. {r['world']} · "
+                         f"{r['controller']} · seed {r['seed']} · params {r['params']}); give another --out, "
+                         "or --force to overwrite it")
+    if skipped.count and on_skipped is not None:
+        on_skipped(skipped)
+    previous = list(kept or [])
     done = {row_key(r) for r in previous}
     todo = [t for t in tasks if t.key not in done]
     rows: list[Row] = []
     with open_sweep(todo, workers=workers, backend=backend, address=address) as results:
         if kept is not None:
-            rewrite_results(out, kept)
+            _rewrite(out, kept)
         with ResultWriter(out, append=kept is not None) as writer:
             if on_start is not None:
                 on_start(len(previous), len(todo))

@@ -4,11 +4,39 @@ here, explicitly."""
 
 from __future__ import annotations
 
+import sys
+from typing import Any
+
 import typer
+from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
 from ebapf_sim.cli import bench, compare, controllers, run, view, worlds
 
-app = typer.Typer(help="Simulate APF and EB-APF navigation in polygonal worlds, record it, benchmark it.",
+
+class _App(typer.Typer):
+    """The ``ebapf`` app: as typer's, but a usage error (an unknown option, a value out of an option's
+    range) is one line ``error: ...`` on stderr, exit 2, like every other bad input."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if kwargs.get("standalone_mode", True) is False:
+            return super().__call__(*args, **kwargs)
+        try:
+            code = super().__call__(*args, standalone_mode=False, **kwargs)
+        except NoArgsIsHelpError as exc:  # the help has been printed
+            sys.exit(exc.exit_code)
+        except ClickException as exc:
+            message = " ".join(exc.format_message().split())
+            name = getattr(getattr(exc, "ctx", None), "command_path", None)
+            hint = f" (see {name} --help)" if name else ""
+            sys.stderr.write(f"error: {message}{hint}\n")
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            sys.stderr.write("interrupted\n")
+            sys.exit(130)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+app = _App(help="Simulate APF and EB-APF navigation in polygonal worlds, record it, benchmark it.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 app.command("run")(run.run)
 app.command("compare")(compare.compare)

@@ -26,6 +26,7 @@ from ebapf_sim.cli.common import (
     SetOpt,
     err,
     fail,
+    note_optimal,
     num,
     open_world,
     out,
@@ -34,8 +35,10 @@ from ebapf_sim.cli.common import (
     print_table,
     progress,
     report_errors,
+    write_failed,
 )
 from ebapf_sim.controllers import ParamError
+from ebapf_sim.fileio import OutputWriteError
 from ebapf_sim.signals import sigterm_as_interrupt
 
 
@@ -81,9 +84,11 @@ def bench_cmd(
     try:
         with shown:
             rows = bench.run_sweep(tasks, out_path, resume=resume, force=force, workers=nworkers, backend=backend,
-                                   address=address, on_start=shown.start, on_row=shown)
+                                   address=address, on_start=shown.start, on_row=shown, on_skipped=_say_skipped)
     except bench.BenchError as exc:
         raise fail(str(exc)) from None
+    except OutputWriteError as exc:
+        raise write_failed(exc) from None
     except KeyboardInterrupt:
         err.print(f"interrupted: {shown.done} of {shown.total} episodes done; their rows are kept in {out_path} "
                   "(finish the sweep with --resume)", soft_wrap=True)
@@ -94,8 +99,15 @@ def bench_cmd(
     report_errors(rows)
     out.print(f"results: {out_path} and {bench.jsonl_path(out_path)} ({len(rows)} rows)")
     if plot is not None:
-        bench.plot_summary(summaries, plot)
+        try:
+            bench.plot_summary(summaries, plot)
+        except OSError as exc:
+            raise write_failed(OutputWriteError(plot, exc, what="cannot write the plot")) from None
         out.print(f"plot: {plot}")
+
+
+def _say_skipped(skipped: bench.Skipped) -> None:
+    err.print(f"resume: skipped {skipped}; those episodes run again", markup=False, soft_wrap=True)
 
 
 class _SweepProgress(RowCounter):
@@ -145,7 +157,10 @@ def _plan_bench(worlds: list[str] | None, suite: str | None, controllers: str, s
     specs: list[str] = list(worlds or [])
     if suite is not None or not specs:
         specs += [str(p) for p in bench.suite_files(suite or "all", default_worlds_dir())]
-    return bench.plan_tasks([open_world(s) for s in specs], names, range(seed0, seed0 + seeds), sets)
+    opened = [open_world(s) for s in specs]
+    for w in opened:
+        note_optimal(w)
+    return bench.plan_tasks(opened, names, range(seed0, seed0 + seeds), sets)
 
 
 def _bench_table(summaries: Sequence[GroupSummary]) -> Table:

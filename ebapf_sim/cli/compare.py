@@ -33,6 +33,7 @@ from ebapf_sim.cli.common import (
     err,
     fail,
     map_options,
+    note_optimal,
     num,
     open_world,
     out,
@@ -41,8 +42,10 @@ from ebapf_sim.cli.common import (
     print_table,
     progress,
     report_errors,
+    write_failed,
 )
 from ebapf_sim.controllers import ParamError
+from ebapf_sim.fileio import OutputWriteError
 from ebapf_sim.signals import sigterm_as_interrupt
 from ebapf_sim.world import WorldSpec
 
@@ -67,6 +70,7 @@ def compare(
         w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
                                             radius_m=radius_m, rays=rays, range_m=range_m))
         names = parse_controllers(controllers)
+        note_optimal(w)
         tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), [parse_sets(set_)])
         shared, rec_path = _open_shared_recording(record, w, seed0) if record is not None else (None, None)
     except (BadInput, ParamError, bench.BenchError) as exc:
@@ -83,8 +87,11 @@ def compare(
                   + (f"; the recording {rec_path} keeps the runs so far" if shared is not None else ""))
         raise typer.Exit(130) from None
     finally:
-        if shared is not None:
-            shared.close()
+        try:
+            if shared is not None:
+                shared.close()
+        except OutputWriteError as exc:
+            raise write_failed(exc) from None
     summaries = summarize(rows)
     if json_out:
         doc = {"world": w.name, "optimal_length_m": tasks[0].optimal_length_m,

@@ -12,12 +12,24 @@ import typer
 
 from ebapf_sim.cli.common import err, fail
 
+RRD_MAGIC = b"RRF2"
+"""The first bytes of every ``.rrd`` file rerun-sdk 0.41 writes."""
+
 
 def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
          web: Annotated[bool, typer.Option(help="Serve the web viewer on 127.0.0.1 instead.")] = False) -> None:
     """Open a recording in the Rerun viewer (or serve it to a browser)."""
     if not rrd.is_file():
         raise fail(f"{rrd}: no such recording")
+    try:
+        with rrd.open("rb") as f:
+            head = f.read(len(RRD_MAGIC))
+    except OSError as exc:
+        raise fail(f"{rrd}: cannot read ({exc.strerror or exc})") from None
+    if not head:
+        raise fail(f"{rrd}: empty file, not a recording")
+    if head != RRD_MAGIC:
+        raise fail(f"{rrd}: not a Rerun recording (an .rrd file starts with {RRD_MAGIC.decode()!r})")
     exe = shutil.which("rerun")
     if exe is None:
         raise fail("the `rerun` viewer is not on PATH (pip install rerun-sdk)")

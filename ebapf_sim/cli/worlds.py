@@ -27,6 +27,8 @@ from ebapf_sim.cli.common import (
     out,
 )
 from ebapf_sim.fileio import UnwritablePathError, check_writable
+from ebapf_sim.limits import LimitError
+from ebapf_sim.limits import check as check_limit
 from ebapf_sim.world import WorldError, load_world
 
 app = typer.Typer(help="List, show, validate, generate and import world files.", no_args_is_help=True)
@@ -36,22 +38,26 @@ app = typer.Typer(help="List, show, validate, generate and import world files.",
 def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Directory of world files "
                                                                "(default: ./worlds, else $EBAPF_WORLDS, "
                                                                "else the checkout's worlds/).")] = None) -> None:
-    """List the worlds in a directory."""
+    """List the worlds in a directory; exit 1 if any file is invalid (listed as such, its error on stderr)."""
     d = directory or default_worlds_dir()
     if not d.is_dir():
         raise fail(f"{d}: not a directory")
     table = Table()
     for col in ("file", "name", "size (m)", "obstacles"):
         table.add_column(col, no_wrap=True)
+    invalid = 0
     for f in sorted(d.glob("*.toml")):
         try:
             w = load_world(f)
         except WorldError as exc:
             table.add_row(f.name, "[red]invalid[/]", "", "")
             err.print(f"error: {exc}", markup=False, soft_wrap=True)
+            invalid += 1
             continue
         table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)))
     out.print(table)
+    if invalid:
+        raise typer.Exit(1)
 
 
 @app.command("show")
@@ -86,7 +92,7 @@ def worlds_generate(
     out_file: Annotated[Path, typer.Option("--out", help="World file to write (.toml).")],
     seed: Annotated[int, typer.Option(min=0, help="Generator seed: the same kind, seed and size give the same "
                                       "world.")] = 0,
-    size: Annotated[float, typer.Option(help="Side of the square world (m).")] = 20.0,
+    size: Annotated[float, typer.Option(help="Side of the square world (m; 8 to 100).")] = 20.0,
     force: Annotated[bool, typer.Option(help="Overwrite an existing file.")] = False,
 ) -> None:
     """Generate a procedural world and write it as a world file."""
@@ -96,6 +102,10 @@ def worlds_generate(
     try:
         if kind not in KINDS:
             raise BadInput(f"--kind {kind!r}: choose from {', '.join(KINDS)}")
+        try:
+            check_limit("generate.size", size, name="--size")
+        except LimitError as exc:
+            raise BadInput(str(exc)) from None
         check_writable(out_file)
         if out_file.exists() and not force:
             raise BadInput(f"--out: {out_file} exists (overwrite it with --force)")
