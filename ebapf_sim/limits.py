@@ -83,7 +83,7 @@ LIMITS: dict[str, Limit] = {
     "bounds": Limit(-1e6, 1e6, "m", why="coordinates (float precision of the physics)"),
     "bounds.size": Limit(0.01, 10_000, "m", why="width and height of the world"),
     "obstacles": Limit(0, 10_000, "obstacles", integer=True, why="validation and the optimal-path reference"),
-    "obstacles.vertices": Limit(3, 200_000, "vertices", integer=True,
+    "obstacles.vertices": Limit(0, 200_000, "vertices", integer=True,
                                 why="all rings of all obstacles together"),
     "robot.radius": Limit(0.001, 100, "m", why="physics and grid sizes"),
     "robot.mass": Limit(0.001, 1e6, "kg", why=_FORCE),
@@ -131,7 +131,7 @@ LIMITS: dict[str, Limit] = {
     "recorded_ray_steps": Limit(1, 50_000_000, "ray-steps", integer=True,
                                 why="a recording: max_steps × rays (about 35 bytes each in the .rrd)"),
     # -- command-line sizes ----------------------------------------------------------------------
-    "generate.size": Limit(8, 100, "m", why="`worlds generate --size` (clutter at 100 m: 1/4 of the time at 200 m)"),
+    "generate.size": Limit(8, 100, "m", why="`worlds generate --size` (clutter: 9 s at 100 m, 102 s at 200 m)"),
 }
 """Name -> accepted range. World keys by their dotted path (``robot.mass``), parameters by their
 canonical name (``kv``), derived sizes and command-line values by a descriptive name."""

@@ -89,9 +89,17 @@ class Simulation:
     def step(self, force: np.ndarray) -> None:
         """Advance one control period with ``force`` (N, world frame), clipped to ``max_force``."""
         fx, fy = float(force[0]), float(force[1])
+        if not (math.isfinite(fx) and math.isfinite(fy)):
+            raise ValueError(f"force ({fx}, {fy}) N is not finite")
         n = math.hypot(fx, fy)
         if n > self._max_f:
-            fx, fy = fx * self._max_f / n, fy * self._max_f / n
+            cx, cy = fx * self._max_f / n, fy * self._max_f / n
+            if not (math.isfinite(cx) and math.isfinite(cy)):  # |F| near the float limit: inf / inf would be NaN
+                m = max(abs(fx), abs(fy))
+                ux, uy = fx / m, fy / m
+                k = self._max_f / math.hypot(ux, uy)
+                cx, cy = ux * k, uy * k
+            fx, fy = cx, cy
         body, space, h, vmax = self.body, self.space, self.h, self._vmax
         for _ in range(self.substeps):
             body.force = (fx, fy)

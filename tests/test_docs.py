@@ -25,3 +25,28 @@ def test_ci_runs_the_readme_test_command():
     test_cmd = next(c for c in commands if "pytest" in c)
     assert test_cmd.strip() in ci
     assert re.search(r"ebapf run worlds/paper_wall_gap\.toml", block)
+
+
+def test_readme_lists_every_limit():
+    from ebapf_sim.limits import LIMITS, limits_markdown
+
+    assert limits_markdown() in README, "README's Limits table is stale (run python tools/param_table.py --limits)"
+    assert all(f"| `{key}` |" in README for key in LIMITS)
+
+
+def test_ci_installs_the_pinned_versions():
+    import tomllib
+
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert "-c .ci/constraints.txt" in ci
+    pins = {}
+    for line in (ROOT / ".ci" / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, sep, version = line.partition("==")
+            assert sep and version, f"not an exact pin: {line}"
+            pins[name.lower().replace("_", "-")] = version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = list(project["dependencies"]) + [d for extra, deps in project["optional-dependencies"].items()
+                                                if extra != "ray" for d in deps]
+    names = {re.split(r"[<>=!~\[ ;]", d, maxsplit=1)[0].lower().replace("_", "-") for d in declared}
+    assert not names - set(pins), f"dependencies without a pin in .ci/constraints.txt: {sorted(names - set(pins))}"

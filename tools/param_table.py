@@ -1,6 +1,7 @@
 """Print the parameter tables of the README from the code (names, defaults, docstring meanings).
 
     python tools/param_table.py > params.md
+    python tools/param_table.py --limits      # the README's "Limits" table (ebapf_sim.limits.LIMITS)
 
 Meanings come from the ``Attributes:`` sections of the parameter dataclasses' docstrings (a
 subclass inherits its parent's entries), so the README cannot drift from the code silently:
@@ -12,9 +13,11 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import sys
 
 from ebapf_sim.controllers import PARAM_ALIASES, controller_class, controller_names
 from ebapf_sim.episode import SimParams
+from ebapf_sim.limits import limits_markdown
 
 
 def meanings(cls: type) -> dict[str, str]:
@@ -81,4 +84,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--limits"]:
+        print(limits_markdown())
+    else:
+        main()

@@ -8,11 +8,14 @@ serial sweep's row for row (apart from ``wall_time_s``), whatever order they fin
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import importlib.util
 import multiprocessing
 import os
 import signal
 import sys
+import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -129,11 +132,42 @@ def open_sweep(tasks: Sequence[Task], *, workers: int = 1, backend: str = "local
             yield rows
 
 
-def _init_worker() -> None:
-    """Worker-process setup: one thread per library; interrupts are the parent's business."""
+def _init_worker(parent: int | None = None) -> None:
+    """Worker-process setup: one thread per library; interrupts are the parent's business; die with the parent."""
     os.environ.update(THREAD_ENV)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent handles it
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked copy of sigterm_as_interrupt would keep us alive
+    if parent is not None:
+        die_with_parent(parent)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent: int) -> None:
+    """Make this process end when its parent ``parent`` does (even by SIGKILL, which no handler sees).
+
+    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``); elsewhere
+    a daemon thread checks every second whether the parent is still the one that started us. A
+    parent already gone by now ends this process at once.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), name="watch-parent", daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)
 
 
 class _PoolSweep:
@@ -157,7 +191,8 @@ class _PoolSweep:
     def _new_pool(workers: int) -> ProcessPoolExecutor:
         # fork: workers start fast and inherit the parent's registry (controllers registered at run time)
         ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
-        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(os.getpid(),))
 
     def _fill(self) -> None:
         while self.pending and len(self.inflight) < 2 * self.workers:
