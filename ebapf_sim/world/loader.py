@@ -57,9 +57,9 @@ def load_world(path: str | os.PathLike) -> WorldSpec:
         raise WorldError(source, "toml", f"nested too deeply ({describe('file.depth')})") from None
     if not data:
         raise WorldError(source, "file", "empty world file")
-    depth = _depth(data)
-    if not LIMITS["file.depth"].accepts(depth):
-        raise WorldError(source, "toml", f"nested {depth} levels deep ({describe('file.depth')})")
+    if not LIMITS["file.depth"].accepts(_depth(data)):
+        raise WorldError(source, "toml", f"nested more than {LIMITS['file.depth'].hi:g} levels deep "
+                                         f"({describe('file.depth')})")
     return world_from_dict(data, source=source)
 
 
