@@ -26,7 +26,7 @@ from ebapf_sim import bench, run_episode
 from ebapf_sim.cli import app
 from ebapf_sim.controllers import ParamError, controller_class, controller_names
 from ebapf_sim.limits import LIMITS, check, limits_markdown
-from ebapf_sim.params import SimParams, split_params
+from ebapf_sim.params import SimParams
 from ebapf_sim.world import load_world, world_from_dict
 from ebapf_sim.world.loader import FILE_KEYS
 from tests.conftest import ROOT, WORLDS
