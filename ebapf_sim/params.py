@@ -21,6 +21,9 @@ MIN_BUDGET_STEPS = 4000
 BUDGET_PERIMETERS = 2.0
 """The automatic budget lets the robot travel this many times the world's perimeter at its top speed."""
 
+MAP_FORGET = ("auto", "on", "off")
+"""The values of ``SimParams.map_forget``."""
+
 CELL_PER_RADIUS = 0.4
 """The automatic occupancy-grid cell is this fraction of the robot radius (0.1 m for the 0.25 m robot)."""
 
@@ -37,12 +40,18 @@ class SimParams:
         max_steps: control steps before the episode times out; 0 means automatic: enough to travel
             ``BUDGET_PERIMETERS`` times the world's perimeter at the robot's top speed, and at least
             ``MIN_BUDGET_STEPS`` (4000 on a 20 m world, 40,960 on a 256 m map).
+        map_forget: whether the robots' maps forget what their beams see through (``on``), keep every
+            hit (``off``: the paper's hits-only map), or ``auto``: forget in a world where something
+            moves (movers, other robots), keep every hit in a static one. It is the deployment's
+            setting, as a robot's costmap is configured for where it runs; the paper's results on
+            static worlds are those of the hits-only map.
     """
 
     dt_s: float = 0.05
     substeps: int = 2
     cell_m: float = 0.0
     max_steps: int = 0
+    map_forget: str = "auto"
 
     def __post_init__(self) -> None:
         require_positive(self, ("dt_s",))
@@ -52,6 +61,12 @@ class SimParams:
             raise ValueError("substeps: must be an integer >= 1")
         if self.max_steps < 0:
             raise ValueError("max_steps: must be an integer >= 1 (or 0: automatic)")
+        if self.map_forget not in MAP_FORGET:
+            raise ValueError(f"map_forget: expected one of {', '.join(MAP_FORGET)}, got {self.map_forget!r}")
+
+    def forgets(self, world: WorldSpec) -> bool:
+        """Whether the maps forget in ``world`` (see ``map_forget``)."""
+        return self.map_forget == "on" or (self.map_forget == "auto" and world.dynamic)
 
     def resolved(self, world: WorldSpec) -> SimParams:
         """These parameters with the automatic values (0) replaced by what they are for ``world``."""
@@ -111,6 +126,9 @@ def _build(controller: str, merged: dict[str, Any]) -> tuple[SimParams, Any]:
     sim_kw = {k: merged.pop(k) for k in list(merged) if k in SIM_KEYS}
     coerced = {}
     for k, v in sim_kw.items():
+        if k == "map_forget":
+            coerced[k] = str(v).lower() if isinstance(v, str) else ("on" if v is True else "off" if v is False else v)
+            continue
         typ = int if k in ("substeps", "max_steps") else float
         ok = isinstance(v, str) or (isinstance(v, int | float) and not isinstance(v, bool)
                                     and (typ is float or _is_integral(v)))
@@ -142,12 +160,15 @@ def check_sizes(sim: SimParams, world: WorldSpec) -> None:
     Checked: one substep must move the robot less than its radius; the step budget (automatic or
     given) and the occupancy grid must stay within :data:`~ebapf_sim.limits.LIMITS`.
     """
-    r, vmax = world.robot.radius_m, world.robot.max_speed_mps
     h = sim.dt_s / sim.substeps
-    if vmax * h >= r:
-        raise ParamError(f"dt_s/substeps too large: {sim.dt_s:g} s / {sim.substeps} lets the robot of {world.source} "
-                         f"(robot.max_speed = {vmax:g} m/s, robot.radius = {r:g} m) move more than its radius per "
-                         f"substep; dt_s/substeps must be < {r / vmax:g} s")
+    for i, agent in enumerate(world.agents):
+        r, vmax = agent.robot.radius_m, agent.robot.max_speed_mps
+        if vmax * h >= r:
+            key = f"robots[{i}]" if world.multi_robot else "robot"
+            raise ParamError(f"dt_s/substeps too large: {sim.dt_s:g} s / {sim.substeps} lets the robot of "
+                             f"{world.source} ({key}.max_speed = {vmax:g} m/s, {key}.radius = {r:g} m) move more "
+                             f"than its radius per substep; dt_s/substeps must be < {r / vmax:g} s")
+    vmax = world.robot.max_speed_mps
     budget = sim.max_steps or auto_budget(world, sim.dt_s)
     if not LIMITS["max_steps"].accepts(budget):
         raise ParamError(f"max_steps: the automatic budget for {world.source} is {budget:,} steps (its perimeter at "
@@ -164,10 +185,31 @@ def check_sizes(sim: SimParams, world: WorldSpec) -> None:
 def check_recording_size(sim: SimParams, world: WorldSpec) -> None:
     """Raise :class:`ParamError` when a recording of the episode could exceed the recorded ray-steps limit."""
     budget = sim.max_steps or auto_budget(world, sim.dt_s)
-    ray_steps = budget * world.sensor.rays
+    robots = len(world.agents)
+    ray_steps = budget * world.sensor.rays * robots
     if not LIMITS["recorded_ray_steps"].accepts(ray_steps):
-        raise ParamError(f"--record: {budget:,} steps × {world.sensor.rays} rays = {ray_steps:,} recorded ray-steps "
-                         f"({world.source}); {describe('recorded_ray_steps')}: lower max_steps or sensor.rays")
+        each = f" × {robots} robots" if robots > 1 else ""
+        raise ParamError(f"--record: {budget:,} steps × {world.sensor.rays} rays{each} = {ray_steps:,} recorded "
+                         f"ray-steps ({world.source}); {describe('recorded_ray_steps')}: lower max_steps or "
+                         "sensor.rays")
+
+
+def fleet_params(controllers: list[str], overrides: Mapping[str, Any] | None,
+                 world: WorldSpec) -> tuple[SimParams, list[Any]]:
+    """:func:`split_params` for a fleet whose robots run ``controllers`` (one name per robot).
+
+    Each override goes to the controllers that have it (and to the simulation); a key that no
+    controller of the fleet (nor the simulation) has is an error, as for one robot.
+    """
+    given = canonical_params(overrides)
+    distinct = list(dict.fromkeys(controllers))
+    owned: dict[str, set[str]] = {n: set(param_names(controller_class(n).Params)) | set(SIM_KEYS) for n in distinct}
+    for key in given:
+        if not any(key in keys for keys in owned.values()):
+            split_params(distinct[0], {key: given[key]}, world)  # raises the usual one-line error
+    per_name = {n: split_params(n, {k: v for k, v in given.items() if k in owned[n]}, world) for n in distinct}
+    sim = per_name[distinct[0]][0]
+    return sim, [per_name[n][1] for n in controllers]
 
 
 def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:

@@ -126,7 +126,7 @@ def test_every_number_a_user_gives_has_a_documented_limit():
                 check(f.name, getattr(cls(), f.name))  # the defaults are inside their ranges
     for table, keys in FILE_KEYS.items():
         for key, _ in keys:
-            if key not in ("start", "position"):
+            if key not in ("start", "position", "mode"):  # the numeric keys
                 assert f"{table}.{key}" in LIMITS, f"world key {table}.{key} has no limit"
     assert "| `kv` | in (0, 1,000,000] |" in limits_markdown()
 
