@@ -67,6 +67,10 @@ def tiny_world():
                             "obstacles": [{"circle": {"center": [5.0, 3.0], "radius": 0.6}}]})
 
 
+_MOVER = ("[[movers]]\ncircle = {{ center = [5.0, 5.0], radius = 0.3 }}\npath = [[5.0, 5.0], [8.0, 5.0]]\n"
+          "speed = {speed}\nstart_offset_m = {offset}\n")
+
+
 # -- 1. numbers the validator accepted but the simulator could not handle -------------------------------------
 
 @pytest.mark.parametrize(("args", "fragment"), [
@@ -107,6 +111,9 @@ def test_out_of_range_parameters_are_bad_input(args, fragment, tmp_path):
     ({"controller": "kv = 1e308"}, "controller.kv", "must be in (0, 1,000,000] 1/s"),
     ({"controller": "v = -1"}, "controller.v", "must be a finite number > 0"),
     ({"controller": "dt = 0.5\nsubsteps = 1"}, "dt_s/substeps too large", "robot.max_speed = 1 m/s"),
+    ({"obstacles": _MOVER.format(speed="1e308", offset="0.0")}, "movers[0].speed", "must be in (0, 1,000] m/s"),
+    ({"obstacles": _MOVER.format(speed="0.5", offset="1e300")}, "movers[0].start_offset_m",
+     "must be in [0, 1,000,000] m"),
 ])
 def test_out_of_range_world_values_are_bad_input_for_run_and_validate(tmp_path, change, key, fragment):
     path = world_file(tmp_path, **change)
@@ -117,6 +124,13 @@ def test_out_of_range_world_values_are_bad_input_for_run_and_validate(tmp_path, 
         one_line(cli("worlds", "validate", str(path)), 2, fragment)
 
 
+def test_robots_tables_have_the_robot_limits(tmp_path):
+    path = tmp_path / "fleet.toml"
+    path.write_text('name = "f"\nbounds = [0.0, 0.0, 10.0, 6.0]\n[[robots]]\nstart = [1.0, 3.0]\ngoal = [9.0, 3.0]\n'
+                    'mass = 1e308\n[[robots]]\nstart = [1.0, 1.0]\ngoal = [9.0, 1.0]\n')
+    one_line(cli("worlds", "validate", str(path)), 2, "robots[0].mass: must be in [0.001, 1,000,000] kg")
+
+
 def test_every_number_a_user_gives_has_a_documented_limit():
     numeric = {"float", "int"}
     for cls in [SimParams] + [controller_class(n).Params for n in controller_names()]:
@@ -124,10 +138,12 @@ def test_every_number_a_user_gives_has_a_documented_limit():
             if f.type in numeric:
                 assert f.name in LIMITS, f"{cls.__name__}.{f.name} has no entry in ebapf_sim.limits.LIMITS"
                 check(f.name, getattr(cls(), f.name))  # the defaults are inside their ranges
+    same = {"robots.goal_tolerance": "goal.tolerance"}  # a [[robots]] table has [robot]'s keys and a goal
     for table, keys in FILE_KEYS.items():
         for key, _ in keys:
-            if key not in ("start", "position", "mode"):  # the numeric keys
-                assert f"{table}.{key}" in LIMITS, f"world key {table}.{key} has no limit"
+            if key not in ("start", "position", "goal", "mode"):  # the numeric keys
+                name = same.get(f"{table}.{key}", f"{'robot' if table == 'robots' else table}.{key}")
+                assert name in LIMITS, f"world key {table}.{key} has no limit"
     assert "| `kv` | in (0, 1,000,000] |" in limits_markdown()
 
 
