@@ -225,6 +225,14 @@ def test_a_really_full_tmpfs(tiny_tmpfs):
         assert bench.read_rows(res) == bench.read_rows(res) and res.read_text().endswith("\n")
 
 
+def test_a_full_disk_while_generating_a_world_is_exit_1(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench, "write_atomic", _enospc)
+    out = tmp_path / "g.toml"
+    one_line(cli("worlds", "generate", "--kind", "maze", "--out", str(out)), 1,
+             f"{out}: cannot write (No space left on device); nothing was written")
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("path", ["/proc/x.rrd", "/sys/x.rrd"])
 def test_an_output_that_cannot_be_opened_is_bad_input_before_anything_runs(path):
     if not Path(path).parent.is_dir():

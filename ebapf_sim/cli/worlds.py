@@ -25,8 +25,9 @@ from ebapf_sim.cli.common import (
     map_options,
     open_world,
     out,
+    write_failed,
 )
-from ebapf_sim.fileio import UnwritablePathError, check_writable
+from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable
 from ebapf_sim.limits import LimitError
 from ebapf_sim.limits import check as check_limit
 from ebapf_sim.world import WorldError, load_world
@@ -116,8 +117,8 @@ def worlds_generate(
         raise fail(str(exc)) from None
     try:
         write_atomic(out_file, world.to_toml())
-    except OSError as exc:
-        raise fail(f"--out: {out_file}: {exc.strerror or exc}") from None
+    except OSError as exc:  # write_atomic leaves no partial file
+        raise write_failed(OutputWriteError(out_file, exc, tail="; nothing was written")) from None
     out.print(f"wrote {out_file} ({world.name}, {len(world.obstacles)} obstacles)")
 
 
@@ -167,8 +168,8 @@ def worlds_import(
             out_path.mkdir(exist_ok=True)
         for world, target in zip(result.worlds, targets, strict=True):
             write_atomic(target, world.to_toml())
-    except OSError as exc:
-        raise fail(f"--out: {exc.filename or out_path}: {exc.strerror or exc}") from None
+    except OSError as exc:  # write_atomic leaves no partial file; the files written before it are whole
+        raise write_failed(OutputWriteError(exc.filename or out_path, exc)) from None
     filled = (f", {result.filled_area_m2:g} m² in {result.filled_regions} unreachable region(s) filled"
               if result.filled_regions else "")
     out.print(f"{result.grid.detail}: blocked {result.blocked_area_m2:g} m²{filled}", soft_wrap=True)
