@@ -118,6 +118,7 @@ LIMITS: dict[str, Limit] = {
     "eq_window_s": Limit(0, 3_600, "s", lo_open=True),
     "eq_progress_m": Limit(0, 10_000, "m", lo_open=True),
     "max_equilibria": Limit(0, 1e9, "", integer=True, why="0: never give up"),
+    "max_waits": Limit(0, 1e9, "", integer=True, why="waits at an equilibrium while a forgetting map changes"),
     "source_offset_m": Limit(0, 10_000, "m", lo_open=True),
     "sigma_deg": Limit(0, 360, "deg"),
     "source_kr": Limit(0, 1e6, "N·m", lo_open=True, why=_FORCE),

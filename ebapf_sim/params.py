@@ -141,7 +141,8 @@ def _build(controller: str, merged: dict[str, Any]) -> tuple[SimParams, Any]:
     try:
         sim = SimParams(**coerced)
         for k, v in coerced.items():
-            check(k, v)
+            if k in LIMITS:  # the numbers (map_forget is a word)
+                check(k, v)
     except ValueError as exc:
         raise ParamError(str(exc)) from None
     return sim, make_params(controller, merged)
