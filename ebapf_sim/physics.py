@@ -65,7 +65,8 @@ class Simulation:
                 parts[0].filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
             else:
                 ring = np.asarray(mover.vertices, dtype=float)
-                parts = [_segment(body, a, b, _MOVER_TYPE) for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)]
+                parts = [_segment(body, a, b, _MOVER_TYPE)
+                         for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)]
             self.space.add(body, *parts)
             self._mover_bodies.append(body)
         self.bodies: list[pymunk.Body] = []
@@ -168,12 +169,7 @@ class Simulation:
         forces = np.asarray(force, dtype=float).reshape(-1, 2)
         clipped = []
         for k in range(forces.shape[0]):
-            fx, fy = float(forces[k, 0]), float(forces[k, 1])
-            n = math.hypot(fx, fy)
-            cap = self._max_f[k]
-            if n > cap:
-                fx, fy = fx * cap / n, fy * cap / n
-            clipped.append((fx, fy))
+            clipped.append(clip_force(float(forces[k, 0]), float(forces[k, 1]), self._max_f[k]))
         t_next = (self.steps + 1) * self.dt
         targets = []
         for mover, body in zip(self.world.movers, self._mover_bodies, strict=True):
@@ -252,3 +248,22 @@ def _closing_speeds(me: pymunk.Shape, other: pymunk.Shape, arbiter) -> tuple[flo
     nx, ny = nx / d, ny / d
     vm, vo = me.body.velocity, other.body.velocity
     return vm.x * nx + vm.y * ny, -(vo.x * nx + vo.y * ny)
+
+
+def clip_force(fx: float, fy: float, cap: float) -> tuple[float, float]:
+    """``(fx, fy)`` scaled down to magnitude ``cap`` if it is larger; finite for any finite force.
+
+    Raises ``ValueError`` for a force that is not finite (a NaN command must not reach the physics).
+    """
+    if not (math.isfinite(fx) and math.isfinite(fy)):
+        raise ValueError(f"force ({fx}, {fy}) N is not finite")
+    n = math.hypot(fx, fy)
+    if n <= cap:
+        return fx, fy
+    cx, cy = fx * cap / n, fy * cap / n
+    if not (math.isfinite(cx) and math.isfinite(cy)):  # |F| near the float limit: inf / inf would be NaN
+        m = max(abs(fx), abs(fy))
+        ux, uy = fx / m, fy / m
+        k = cap / math.hypot(ux, uy)
+        cx, cy = ux * k, uy * k
+    return cx, cy

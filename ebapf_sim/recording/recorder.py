@@ -19,6 +19,7 @@ import ebapf_sim
 from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.recording.blueprint import build_blueprint
 from ebapf_sim.recording.buffer import BATCH_STEPS, StepBuffer
+from ebapf_sim.recording.sink import FileSink, RecordingWriteError
 from ebapf_sim.recording.style import (
     C_BOUNDS,
     C_CONTROLLER,
@@ -27,13 +28,14 @@ from ebapf_sim.recording.style import (
     C_GRADIENT,
     C_HIT,
     C_METRIC,
+    C_MOVER,
     C_OBSTACLE,
     C_OCCUPIED,
     C_RAY,
-    C_MOVER,
     C_ROBOT,
     C_SOURCE,
     C_START,
+    FLEET_ROOT,
     FLIPPED,
     FORCE_M_PER_N,
     FORCE_MAX_M,
@@ -43,7 +45,6 @@ from ebapf_sim.recording.style import (
     ROOT_COLOURS,
     U_MAX_J,
     VIRIDIS_LUT,
-    FLEET_ROOT,
     FieldGeometry,
     entity_path,
     join_path,
@@ -148,8 +149,10 @@ class RerunRecorder:
         self._blueprint = blueprint
         self._stream = stream
         self._owns_stream = stream is None
+        self._sink: FileSink | None = None
         self._begun = False
         self._closed = False
+        self._failed = False
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -188,6 +191,11 @@ class RerunRecorder:
     def stream(self) -> rr.RecordingStream | None:
         """The recording stream (created at :meth:`begin` unless one was given)."""
         return self._stream
+
+    @property
+    def begun(self) -> bool:
+        """Whether :meth:`begin` has opened the recording (its file exists from then on, until a write error)."""
+        return self._begun and not self._failed
 
     @property
     def bounds(self) -> tuple[float, ...] | None:
@@ -232,7 +240,8 @@ class RerunRecorder:
             self._stream = _new_stream(self.recording_id)
             bp = (build_blueprint(fleet or [self.root], world.bounds, self._view, trail_map=not self._forget)
                   if self._blueprint else None)
-            self._stream.save(self.path, default_blueprint=bp)
+            self._sink = _open_sink(self.path)
+            self._sink.attach(self._stream, default_blueprint=bp)
             self._stream.send_recording_name(f"{world.name} / {controller} / seed {seed}")
         self._begun = True
         if fleet:  # the scene: each robot's recorder logs below /robots/K, robot 0's also the scene's world
@@ -304,6 +313,9 @@ class RerunRecorder:
         """
         if not self._begun or self._closed:
             return
+        if self._failed:  # a write failed: nothing more to log; close() removes the file and says why
+            self.close()
+            return
         try:
             for k, member in enumerate(self._members):  # a fleet: each robot's final state, then the scene's
                 mine = [e for e in final_events if dict(e.data).get("robot") == k]
@@ -323,7 +335,9 @@ class RerunRecorder:
     def close(self) -> None:
         """Send what is buffered and finalise the file (idempotent).
 
-        A recorder writing into a shared stream only flushes its buffer.
+        A recorder writing into a shared stream only flushes its buffer. Raises
+        :class:`~ebapf_sim.recording.sink.RecordingWriteError` when the file could not be written
+        completely; the file is then removed.
         """
         if self._closed:
             return
@@ -335,6 +349,8 @@ class RerunRecorder:
         finally:
             if self._owns_stream and self._stream is not None:
                 self._stream.disconnect()
+                if self._sink is not None:
+                    self._sink.finish()
 
     # -- static content -------------------------------------------------------------------------
     def _p(self, key: str) -> str:
@@ -541,7 +557,8 @@ class RerunRecorder:
         if final is not None:
             self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
                                   math.dist(final.position, self._goal), self._surface_z(final.position),
-                                  None if self._grid is None else self._known_cells(self._grid, final.step + SNAPSHOT_EVERY))
+                                  None if self._grid is None
+                                  else self._known_cells(self._grid, final.step + SNAPSHOT_EVERY))
 
     def _time_of(self, step: int) -> float:
         if self._dt is not None:
@@ -554,11 +571,16 @@ class RerunRecorder:
         if buf is None or buf.n == 0:
             return
         skip = {entity_path("surface_robot", self.root)} if FLEET_ROOT.fullmatch(self.root) else set()
-        for entity, indexes, columns in buf.batches(self.root):
+        batches = list(buf.batches(self.root))  # fresh copies; cleared before sending, so an interrupt
+        buf.clear()                             # during the send cannot make close() send the batch again
+        for entity, indexes, columns in batches:
             if entity not in skip:
                 self._stream.send_columns(entity, indexes, columns)
-        buf.clear()
         self._flush_movers()
+        sink = self._sink
+        if sink is not None and sink.error is not None:
+            self._failed = True
+            sink.check()
 
     def _flush_movers(self) -> None:
         rows, self._mover_rows = self._mover_rows, []
@@ -597,7 +619,8 @@ class SharedRecording:
         self.field_every = field_every
         self._blueprint = blueprint
         self._stream = _new_stream(recording_id)
-        self._stream.save(self.path)
+        self._sink = _open_sink(self.path)
+        self._sink.attach(self._stream)
         self._recorders: list[RerunRecorder] = []
         self._closed = False
 
@@ -631,12 +654,21 @@ class SharedRecording:
                                                             first.view_bounds))
         finally:
             self._stream.disconnect()
+            self._sink.finish()
 
     def __enter__(self) -> SharedRecording:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open_sink(path: Path) -> FileSink:
+    """The file a recording writes (:class:`RecordingWriteError` when it cannot even be created)."""
+    try:
+        return FileSink(path)
+    except OSError as exc:
+        raise RecordingWriteError(path, exc, removed=False) from None
 
 
 def _new_stream(recording_id: str) -> rr.RecordingStream:
