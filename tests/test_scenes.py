@@ -312,3 +312,22 @@ def test_apf_waits_in_a_world_that_moves_then_gives_up():
     waits = [e for e in busy.events if e.kind == "equilibrium" and "a world that moves" in e.detail]
     assert busy.outcome == "stalled" and len(waits) == 5 and busy.equilibria == 6
     assert run_episode(u, "apf", seed=0, params={"max_waits": 0, "map_forget": "on"}).equilibria == 1
+
+
+def test_the_gym_env_draws_the_movers_and_refuses_a_fleet(world_of):
+    gym = pytest.importorskip("gymnasium")
+    import ebapf_sim.gym  # noqa: F401  (registers the env)
+    from ebapf_sim.controllers import ParamError
+    from ebapf_sim.gym.raster import MOVER
+
+    env = gym.make("ebapf_sim/Nav-v0", world=world_of("mover_doorway"), render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(30):
+        env.step(np.zeros(2, dtype=np.float32))
+    img = env.render()
+    raster = env.unwrapped._raster
+    at = env.unwrapped.episode.sim.mover_positions()[0]
+    assert tuple(img[raster.pixel(at)]) == MOVER
+    env.close()
+    with pytest.raises(ParamError, match="drives one robot"):
+        gym.make("ebapf_sim/Nav-v0", world=world_of("robots_swap"))

@@ -215,7 +215,8 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """An ``rgb_array`` frame (see :mod:`ebapf_sim.gym.raster`), or ``None`` without a render mode."""
         if self.render_mode is None or self.observation is None:
             return None
-        return self._ensure_raster().frame(self.episode.grid, self.observation.position, self.heading_rad)
+        movers = self.episode.sim.mover_positions() if self.world.movers else None
+        return self._ensure_raster().frame(self.episode.grid, self.observation.position, self.heading_rad, movers)
 
     def close(self) -> None:
         self.episode.close()

@@ -4,8 +4,9 @@ library).
 The image covers the world's bounds exactly, ``px_per_m`` pixels per metre, north up: pixel ``(row, col)``
 has its centre at ``x = xmin + (col + 0.5) / px_per_m``, ``y = ymax - (row + 0.5) / px_per_m``. Layers, from
 the bottom: free space, the true obstacles with their holes (which the robot does not know), the robot's
-occupancy grid (what it has seen), the path so far, the goal disc (radius = tolerance), the robot disc and
-a line from its centre along the sensor heading (both discs at least ``MIN_DISC_PX`` pixels in radius).
+occupancy grid (what it has seen), the path so far, the goal disc (radius = tolerance), the movers where they
+are now, the robot disc and a line from its centre along the sensor heading (discs at least ``MIN_DISC_PX``
+pixels in radius).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ KNOWN = (40, 40, 40)
 TRAIL = (70, 130, 220)
 GOAL = (40, 170, 60)
 ROBOT = (220, 60, 40)
+MOVER = (235, 160, 20)
 HEADING = (255, 255, 255)
 
 
@@ -93,6 +95,7 @@ class Raster:
         self.goal = world.goal.position
         self.goal_radius_m = world.goal.tolerance_m
         self.robot_radius_m = world.robot.radius_m
+        self.movers = world.movers
         self.obstacles = np.zeros(self.shape, dtype=bool)
         for obstacle in world.obstacles:
             rings = [np.asarray(ring, dtype=float) for ring in obstacle.rings]
@@ -124,14 +127,20 @@ class Raster:
             self.trail[self.pixel((x0 + t * (x - x0), y0 + t * (y - y0)))] = True
         self._last = (x, y)
 
-    def frame(self, grid: OccupancyGrid, position: np.ndarray, heading_rad: float) -> np.ndarray:
-        """One ``(rows, cols, 3)`` ``uint8`` image."""
+    def frame(self, grid: OccupancyGrid, position: np.ndarray, heading_rad: float,
+              movers: np.ndarray | None = None) -> np.ndarray:
+        """One ``(rows, cols, 3)`` ``uint8`` image (``movers``: their reference points now, ``(M, 2)``)."""
         img = self._base.copy()
         ix = np.clip(np.floor((self.xs - grid.x0) / grid.cell_m).astype(np.intp), 0, grid.nx - 1)
         iy = np.clip(np.floor((self.ys - grid.y0) / grid.cell_m).astype(np.intp), 0, grid.ny - 1)
         img[grid.occ[np.ix_(iy, ix)]] = KNOWN
         img[self.trail] = TRAIL
         self._disc(img, self.goal, self.goal_radius_m, GOAL)
+        for mover, at in zip(self.movers, movers if movers is not None else (), strict=False):
+            if mover.kind == "circle":
+                self._disc(img, at, mover.radius_m, MOVER)
+            else:
+                img[polygon_mask([mover.outline(at)], self.shape, self.x0, self.y1, self.px_per_m)] = MOVER
         self._disc(img, position, self.robot_radius_m, ROBOT)
         c, s = math.cos(heading_rad), math.sin(heading_rad)
         for t in np.linspace(0.0, self.robot_radius_m, max(2, math.ceil(self.robot_radius_m * self.px_per_m) + 1)):
