@@ -80,3 +80,14 @@ def _probe(p: Path) -> None:
     if not existed:
         with contextlib.suppress(OSError):
             p.unlink()
+
+
+def write_all(fd: int, data: bytes) -> None:
+    """Write all of ``data`` to the file descriptor ``fd`` (``os.write`` may write less); a write that
+    makes no progress is a full device (``ENOSPC``)."""
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        if n == 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        view = view[n:]

@@ -245,7 +245,7 @@ def test_bench_out_on_a_full_disk_keeps_whole_rows_or_nothing(tmp_path, monkeypa
     from ebapf_sim.bench import results
 
     calls = {"n": 0}
-    real = results._write_all
+    real = results.write_all
 
     def flaky(fd, data):
         calls["n"] += 1
@@ -254,7 +254,7 @@ def test_bench_out_on_a_full_disk_keeps_whole_rows_or_nothing(tmp_path, monkeypa
             _enospc()
         real(fd, data)
 
-    monkeypatch.setattr(results, "_write_all", flaky)
+    monkeypatch.setattr(results, "write_all", flaky)
     out = tmp_path / "res.csv"
     r = cli("bench", str(WORLDS / "paper_collinear.toml"), "-c", "apf", "--seeds", "4", "--workers", "1",
             "--set", "max_steps=30", "--out", str(out))

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import errno
 import io
 import json
 import math
@@ -21,7 +20,7 @@ from typing import Any
 
 from ebapf_sim.bench.backends import check_backend, open_sweep
 from ebapf_sim.bench.plan import ROW_FIELDS, BenchError, Task, params_json
-from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable
+from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable, write_all
 
 Row = dict[str, Any]
 
@@ -114,7 +113,7 @@ class ResultWriter:
         try:
             for fd, line in zip(self._fds, (jl, csv_line), strict=True):
                 if line is not None:
-                    _write_all(fd, line.encode("utf-8"))
+                    write_all(fd, line.encode("utf-8"))
                     os.fsync(fd)
                 done += 1
         except OSError as exc:
@@ -146,15 +145,6 @@ class ResultWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _write_all(fd: int, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
-        n = os.write(fd, view)
-        if n == 0:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        view = view[n:]
 
 
 _CSV_TYPES = {"seed": int, "robot": int, "steps": int, "max_steps": int, "collisions": int, "contacts_static": int,

@@ -13,13 +13,12 @@ Elsewhere than Linux rerun writes the file itself (no detection).
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 import threading
 from pathlib import Path
 from typing import Any
 
-from ebapf_sim.fileio import OutputWriteError
+from ebapf_sim.fileio import OutputWriteError, write_all
 
 __all__ = ["FileSink", "RecordingWriteError"]
 
@@ -37,12 +36,7 @@ class RecordingWriteError(OutputWriteError):
 
 def _write(fd: int, data: bytes) -> None:
     """Write all of ``data`` to ``fd`` (a seam for tests that inject an ``OSError``)."""
-    view = memoryview(data)
-    while view:
-        n = os.write(fd, view)
-        if n == 0:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        view = view[n:]
+    write_all(fd, data)
 
 
 class FileSink:
