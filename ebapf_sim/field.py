@@ -171,21 +171,20 @@ class PotentialField:
         """Potential and force at ``(x, y)``."""
         p = self.params
         ua, fax, fay = self.attractive(x, y, goal)
-        cand = grid.window(x, y, self._search_m + grid.cell_m)
+        found = grid.nearest(x, y, self._search_m + grid.cell_m)
         ur = 0.0
         frx = fry = 0.0
         nearest = None
         clearance = math.inf
-        if cand.shape[0]:
-            d2 = (cand[:, 0] - x) ** 2 + (cand[:, 1] - y) ** 2
-            k = int(np.argmin(d2))
-            dist = math.sqrt(float(d2[k]))
-            nearest = cand[k]
+        if found is not None:
+            d2, nx, ny = found
+            dist = math.sqrt(d2)
+            nearest = np.array([nx, ny])
             clearance = dist - self.radius
             ur, du = khatib(clearance, p.kr, p.rho0_m, p.rho_min_m)
             if du != 0.0 and dist > 0.0:
-                frx = -du * (x - float(nearest[0])) / dist
-                fry = -du * (y - float(nearest[1])) / dist
+                frx = -du * (x - nx) / dist
+                fry = -du * (y - ny) / dist
         us = 0.0
         fsx = fsy = 0.0
         for s in sources:

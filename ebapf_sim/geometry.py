@@ -1,7 +1,8 @@
-"""Plane geometry: points as float pairs, angle wrapping, and a vectorised ray caster over static segments.
+"""Plane geometry: points as float pairs, angle wrapping, and the ray caster over static segments.
 
-Pure numpy. The ray caster is the simulator's range sensor kernel; the tests check it against
-pymunk's ``segment_query_first`` on the same segments.
+The ray caster is the simulator's range sensor kernel, one loop compiled with numba (cached on disk:
+see :mod:`ebapf_sim.jit`); the tests check it against pymunk's ``segment_query_first`` on the same
+segments and against an all-pairs numpy reference.
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ebapf_sim.jit import njit
 
 
 def xy(p: np.ndarray | tuple[float, float]) -> tuple[float, float]:
@@ -77,70 +80,112 @@ class EdgeIndex:
         return self.a[idx], self.d[idx]
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray, max_range: float,
-             angles: np.ndarray, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Cast rays from ``origin`` along unit ``dirs`` (N, 2) pointing at ``angles``.
+             angles: np.ndarray | None = None, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays from ``origin`` along unit ``dirs`` (N, 2) against the static edges; ``max_range <= reach_m``.
 
-        ``angles`` are the rays' directions in radians, ascending within ``[-pi, pi)``; only the
-        (ray, edge) pairs where the ray lies in the edge's angular interval are intersected (see
+        ``angles``, if given, are the rays' directions in radians, ascending within ``[-pi, pi)`` (the
+        sensor caches them; without them they are computed and sorted here); only the (ray, edge)
+        pairs where the ray lies in the edge's angular interval are intersected (see
         :func:`cast_rays_sorted`, which ``ext`` is passed on to).
 
         Returns:
             ``(ranges, hit)``: distance to the first edge along each ray (``max_range`` on a miss)
             and a boolean hit mask.
         """
-        a, d = self.candidates(float(origin[0]), float(origin[1]))
-        return cast_rays_sorted(origin, dirs, angles, a, d, max_range, ext)
+        if angles is None:  # any directions: cast them in ascending order of angle
+            ang = np.arctan2(dirs[:, 1], dirs[:, 0])
+            order = np.argsort(ang, kind="stable")
+            r_s, h_s = self.cast(origin, dirs[order], max_range, ang[order])
+            ranges, hit = np.empty_like(r_s), np.empty_like(h_s)
+            ranges[order], hit[order] = r_s, h_s
+            return ranges, hit
+        idx = self.bucket_edges(float(origin[0]), float(origin[1]))
+        return cast_rays_sorted(origin, dirs, angles, self.a, self.d, max_range, ext, idx)
 
 
 _TWO_PI = 2.0 * math.pi
 _ANGLE_EPS = 1e-9  # widen each edge's angular interval: the exact s-in-[0, 1] test decides at endpoints
+_REACH_EPS = 1e-9  # an edge farther than the range by more than this cannot be hit (t >= its distance)
 
 
 def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a: np.ndarray, d: np.ndarray,
-                     max_range: float, ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     max_range: float, ext: np.ndarray | None = None,
+                     idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """First intersection of rays ``origin + t*dirs[k]``, ``0 <= t <= max_range``, with segments.
 
-    Segments are ``a[e] + s*d[e]``, ``0 <= s <= 1``; parallel segments never hit. The rays are sorted by
-    angle and only pairs whose angles can meet are intersected.
-
-    Each edge seen from the origin spans an angular interval shorter than pi; the rays inside it
-    are found by binary search over ``angles`` (ascending, in ``[-pi, pi)``), so the work grows with
-    the number of (edge, ray) pairs that can actually meet rather than with rays x edges. ``ext`` may
+    Segments are ``a[e] + s*d[e]``, ``0 <= s <= 1`` (only those listed in ``idx``, if given); parallel
+    segments never hit. ``angles`` are the rays' directions, ascending within ``[-pi, pi)``; ``ext`` may
     pass ``angles`` followed by ``angles + 2 pi`` precomputed.
+
+    The work is done by one compiled loop (:func:`_cast_kernel`): a segment farther than ``max_range``
+    is skipped, and each remaining one, seen from the origin, spans an angular interval shorter than pi
+    whose rays are found by binary search over ``angles``, so the work grows with the number of
+    (segment, ray) pairs that can actually meet rather than with rays x segments.
+
+    Returns:
+        ``(ranges, hit)``: distance to the first segment along each ray (``max_range`` on a miss) and a
+        boolean hit mask.
     """
-    n = dirs.shape[0]
-    if a.shape[0] == 0:
-        return np.full(n, max_range), np.zeros(n, dtype=bool)
-    w = a - origin
-    b = w + d
-    ta = np.arctan2(w[:, 1], w[:, 0])
-    tb = np.arctan2(b[:, 1], b[:, 0])
-    lo = np.minimum(ta, tb)
-    hi = np.maximum(ta, tb)
-    wrap = hi - lo > math.pi  # the interval crosses the +-pi cut: it is [hi, lo + 2 pi]
-    lo, hi = np.where(wrap, hi, lo), np.where(wrap, lo + _TWO_PI, hi)
     if ext is None:
         ext = np.concatenate([angles, angles + _TWO_PI])
-    k0 = np.searchsorted(ext, lo - _ANGLE_EPS, "left")
-    k1 = np.searchsorted(ext, hi + _ANGLE_EPS, "right")
-    counts = k1 - k0
-    total = int(counts.sum())
-    if total == 0:
-        return np.full(n, max_range), np.zeros(n, dtype=bool)
-    edge = np.repeat(np.arange(a.shape[0]), counts)
-    start = np.repeat(k0 - (np.cumsum(counts) - counts), counts)
-    ray = (np.arange(total) + start) % n
-    u = dirs[ray]
-    we = w[edge]
-    de = d[edge]
-    denom = u[:, 0] * de[:, 1] - u[:, 1] * de[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / denom
-        t = (we[:, 0] * de[:, 1] - we[:, 1] * de[:, 0]) * inv
-        s = (we[:, 0] * u[:, 1] - we[:, 1] * u[:, 0]) * inv
-    ok = (t >= 0.0) & (t <= max_range) & (s >= 0.0) & (s <= 1.0)
-    ranges = np.full(n, np.inf)
-    np.minimum.at(ranges, ray[ok], t[ok])
-    hit = np.isfinite(ranges)
-    ranges[~hit] = max_range
+    if idx is None:
+        idx = np.arange(a.shape[0], dtype=np.int32)
+    ranges = np.empty(dirs.shape[0])
+    hit = np.empty(dirs.shape[0], dtype=np.bool_)
+    _cast_kernel(float(origin[0]), float(origin[1]), dirs, ext, a, d, idx, float(max_range), ranges, hit)
     return ranges, hit
+
+
+@njit
+def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.ndarray, d: np.ndarray,
+                 idx: np.ndarray, max_range: float, ranges: np.ndarray, hit: np.ndarray) -> None:  # pragma: no cover
+    """The ray kernel behind :func:`cast_rays_sorted` (writes ``ranges`` and ``hit``).
+
+    ``t = (w x d) / (u x d)`` and ``s = (w x u) / (u x d)`` for ray ``u`` and segment ``a + s*d``,
+    ``w = a - origin``: the same floating-point operations, in the same order, as the all-pairs numpy
+    reference (``tests/oracles.py``), so both give identical ranges.
+    """
+    n = dirs.shape[0]
+    for k in range(n):
+        ranges[k] = np.inf
+    lim = max_range + _REACH_EPS
+    for j in range(idx.shape[0]):
+        e = idx[j]
+        wx = a[e, 0] - ox
+        wy = a[e, 1] - oy
+        dx = d[e, 0]
+        dy = d[e, 1]
+        dd = dx * dx + dy * dy
+        if dd == 0.0:
+            continue  # a point: parallel to every ray
+        s0 = min(max(-(wx * dx + wy * dy) / dd, 0.0), 1.0)  # the segment's point nearest the origin
+        cx = wx + s0 * dx
+        cy = wy + s0 * dy
+        if cx * cx + cy * cy > lim * lim:
+            continue
+        ta = math.atan2(wy, wx)
+        tb = math.atan2(wy + dy, wx + dx)
+        lo = min(ta, tb)
+        hi = max(ta, tb)
+        if hi - lo > math.pi:  # the interval crosses the +-pi cut: it is [hi, lo + 2 pi]
+            lo, hi = hi, lo + _TWO_PI
+        k0 = np.searchsorted(ext, lo - _ANGLE_EPS, side="left")
+        k1 = np.searchsorted(ext, hi + _ANGLE_EPS, side="right")
+        wxd = wx * dy - wy * dx
+        for kk in range(k0, k1):
+            k = kk - n if kk >= n else kk
+            ux = dirs[k, 0]
+            uy = dirs[k, 1]
+            denom = ux * dy - uy * dx
+            if denom == 0.0:
+                continue  # parallel: never a hit
+            inv = 1.0 / denom
+            t = wxd * inv
+            s = (wx * uy - wy * ux) * inv
+            if t >= 0.0 and t <= max_range and s >= 0.0 and s <= 1.0 and t < ranges[k]:
+                ranges[k] = t
+    for k in range(n):
+        h = ranges[k] < np.inf
+        hit[k] = h
+        if not h:
+            ranges[k] = max_range

@@ -2,7 +2,8 @@
 
 Cell ``(iy, ix)`` covers ``x in [x0 + ix*cell, x0 + (ix+1)*cell)``, ``y in [y0 + iy*cell, ...)``;
 the array is row-major with ``iy`` (world y) increasing with the row index. A cell is 1 once a
-beam has ended in it; unknown cells count as free. Cells are only ever added.
+beam has ended in it; unknown cells count as free. Cells are only ever added. Marking the hits and
+finding the nearest known cell are compiled loops (:mod:`ebapf_sim.jit`).
 
 The straight-line probe of the known map (:meth:`OccupancyGrid.line_clearance`) measures distances
 to occupied cell *centres*, the points the potential field's repulsion is computed from.
@@ -14,6 +15,7 @@ import math
 
 import numpy as np
 
+from ebapf_sim.jit import njit
 from ebapf_sim.sensors import Scan
 
 
@@ -32,6 +34,8 @@ class OccupancyGrid:
         self._origin = np.array([self.x0, self.y0])
         self._max_ij = np.array([self.nx - 1, self.ny - 1])
         self._pts = np.empty((256, 2))
+        self._fresh = np.empty(256, dtype=np.intp)  # scratch: flat indices of the cells a scan adds
+        self._box = np.array([self.ny, -1, self.nx, -1], dtype=np.intp)  # bbox with inclusive ends (empty)
         self.n_occupied = 0
         self.version = 0
         self.bbox: tuple[int, int, int, int] | None = None  # (iy0, iy1, ix0, ix1) of occupied cells, exclusive ends
@@ -58,27 +62,25 @@ class OccupancyGrid:
                          self.y0 + (np.asarray(iy) + 0.5) * self.cell_m], axis=-1)
 
     def integrate(self, scan: Scan) -> int:
-        """Mark the cells where beams ended on an obstacle. Returns how many cells are new."""
-        pts = scan.points[scan.hit]
-        if pts.shape[0] == 0:
+        """Mark the cells where beams ended on an obstacle. Returns how many cells are new.
+
+        The new cells' centres are appended to :attr:`occupied_centers` in ascending flat index
+        ``iy * nx + ix`` (one compiled pass over the beams: :func:`_mark_hits`).
+        """
+        n = scan.points.shape[0]
+        if self.n_occupied + n > self._pts.shape[0]:
+            self._grow(self.n_occupied + n)
+        if n > self._fresh.shape[0]:
+            self._fresh = np.empty(n, dtype=np.intp)
+        added = _mark_hits(self._flat, scan.points, scan.hit, self.x0, self.y0, 1.0 / self.cell_m, self.cell_m,
+                           self.nx, self.ny, self._fresh, self._pts, self.n_occupied, self._box)
+        if added == 0:
             return 0
-        ij = ((pts - self._origin) * (1.0 / self.cell_m)).astype(np.intp)
-        np.clip(ij, 0, self._max_ij, out=ij)
-        flat = ij[:, 1] * self.nx + ij[:, 0]
-        fresh = ~self._flat[flat]
-        if not fresh.any():
-            return 0
-        flat = np.unique(flat[fresh])
-        self._flat[flat] = True
-        iy, ix = np.divmod(flat, self.nx)
-        self._append(self.center(ix, iy))
-        lo_y, hi_y, lo_x, hi_x = int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1
-        if self.bbox is not None:
-            lo_y, hi_y = min(lo_y, self.bbox[0]), max(hi_y, self.bbox[1])
-            lo_x, hi_x = min(lo_x, self.bbox[2]), max(hi_x, self.bbox[3])
-        self.bbox = (lo_y, hi_y, lo_x, hi_x)
+        self.n_occupied += added
+        b = self._box
+        self.bbox = (int(b[0]), int(b[1]) + 1, int(b[2]), int(b[3]) + 1)
         self.version += 1
-        return int(flat.shape[0])
+        return added
 
     def mark_points(self, points: np.ndarray) -> int:
         """Mark arbitrary world points as occupied (tests and tools)."""
@@ -87,23 +89,24 @@ class OccupancyGrid:
         fake = Scan(origin=np.zeros(2), angles=np.zeros(n), ranges=np.zeros(n), hit=np.ones(n, bool), points=pts)
         return self.integrate(fake)
 
-    def _append(self, centers: np.ndarray) -> None:
-        n = centers.shape[0]
-        if self.n_occupied + n > self._pts.shape[0]:
-            grown = np.empty((max(2 * self._pts.shape[0], self.n_occupied + n), 2))
-            grown[: self.n_occupied] = self._pts[: self.n_occupied]
-            self._pts = grown
-        self._pts[self.n_occupied: self.n_occupied + n] = centers
-        self.n_occupied += n
+    def _grow(self, need: int) -> None:
+        grown = np.empty((max(2 * self._pts.shape[0], need), 2))
+        grown[: self.n_occupied] = self._pts[: self.n_occupied]
+        self._pts = grown
 
-    def window(self, x: float, y: float, radius_m: float) -> np.ndarray:
-        """Centres of occupied cells whose centre may lie within ``radius_m`` of ``(x, y)``."""
+    def _window_bounds(self, x: float, y: float, radius_m: float) -> tuple[int, int, int, int]:
+        """``(iy0, iy1, ix0, ix1)``: the cells (exclusive ends) whose centre may lie within ``radius_m``."""
         inv = 1.0 / self.cell_m
         r = radius_m * inv
         ix0 = max(int(math.floor((x - self.x0) * inv - r)), 0)
         ix1 = min(int(math.floor((x - self.x0) * inv + r)) + 1, self.nx)
         iy0 = max(int(math.floor((y - self.y0) * inv - r)), 0)
         iy1 = min(int(math.floor((y - self.y0) * inv + r)) + 1, self.ny)
+        return iy0, iy1, ix0, ix1
+
+    def window(self, x: float, y: float, radius_m: float) -> np.ndarray:
+        """Centres of occupied cells whose centre may lie within ``radius_m`` of ``(x, y)``."""
+        iy0, iy1, ix0, ix1 = self._window_bounds(x, y, radius_m)
         if ix0 >= ix1 or iy0 >= iy1:
             return np.empty((0, 2))
         sub = self.occ[iy0:iy1, ix0:ix1]
@@ -111,6 +114,19 @@ class OccupancyGrid:
         if jj.shape[0] == 0:
             return np.empty((0, 2))
         return np.column_stack([self.x0 + (ii + ix0 + 0.5) * self.cell_m, self.y0 + (jj + iy0 + 0.5) * self.cell_m])
+
+    def nearest(self, x: float, y: float, radius_m: float) -> tuple[float, float, float] | None:
+        """``(squared distance, cx, cy)`` of the nearest occupied cell centre among :meth:`window`'s, or ``None``.
+
+        The first of equally near cells in row-major order, as ``argmin`` over :meth:`window` picks it;
+        read from :attr:`occ` every call (one compiled pass over the window), so it holds whatever
+        the map holds now.
+        """
+        iy0, iy1, ix0, ix1 = self._window_bounds(x, y, radius_m)
+        d2, cx, cy = _nearest_in(self.occ, iy0, iy1, ix0, ix1, x, y, self.x0, self.y0, self.cell_m)
+        if d2 == math.inf:
+            return None
+        return d2, cx, cy
 
     def line_clearance(self, start: np.ndarray | tuple[float, float], end: np.ndarray | tuple[float, float],
                        cap_m: float) -> float:
@@ -124,3 +140,64 @@ class OccupancyGrid:
         rx, ry = cand[:, 0] - ax, cand[:, 1] - ay
         t = np.clip((rx * dx + ry * dy) / (L * L), 0.0, 1.0) if L > 0.0 else np.zeros(rx.shape[0])
         return min(float(cap_m), float(np.sqrt(np.min((rx - t * dx) ** 2 + (ry - t * dy) ** 2))))
+
+
+# -- compiled kernels ---------------------------------------------------------------------------------
+@njit
+def _mark_hits(flat: np.ndarray, points: np.ndarray, hit: np.ndarray, x0: float, y0: float, inv: float, cell: float,
+               nx: int, ny: int, fresh: np.ndarray, pts: np.ndarray, n_pts: int,
+               box: np.ndarray) -> int:  # pragma: no cover - compiled
+    """Mark the cells of the hit points in ``flat``; append their centres to ``pts`` from ``n_pts`` on.
+
+    A cell is ``int((p - origin) * inv)`` per axis (truncated, then clipped to the grid); the new cells'
+    centres ``origin + (i + 0.5) * cell`` are appended in ascending flat index, each once, and the
+    inclusive bounding box ``box = [iy0, iy1, ix0, ix1]`` grows to hold them. Returns how many are new.
+    """
+    m = 0
+    for k in range(points.shape[0]):
+        if not hit[k]:
+            continue
+        ix = min(max(int((points[k, 0] - x0) * inv), 0), nx - 1)
+        iy = min(max(int((points[k, 1] - y0) * inv), 0), ny - 1)
+        f = iy * nx + ix
+        if not flat[f]:
+            fresh[m] = f
+            m += 1
+    if m == 0:
+        return 0
+    new = np.sort(fresh[:m])
+    added = 0
+    for j in range(m):
+        f = new[j]
+        if flat[f]:
+            continue  # a duplicate of the previous one
+        flat[f] = True
+        iy = f // nx
+        ix = f - iy * nx
+        pts[n_pts + added, 0] = x0 + (ix + 0.5) * cell
+        pts[n_pts + added, 1] = y0 + (iy + 0.5) * cell
+        added += 1
+        box[0] = min(box[0], iy)
+        box[1] = max(box[1], iy)
+        box[2] = min(box[2], ix)
+        box[3] = max(box[3], ix)
+    return added
+
+
+@njit
+def _nearest_in(occ: np.ndarray, iy0: int, iy1: int, ix0: int, ix1: int, x: float, y: float, x0: float, y0: float,
+                cell: float) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Squared distance and centre of the nearest occupied cell of ``occ[iy0:iy1, ix0:ix1]`` (inf if none)."""
+    best = math.inf
+    bx = by = math.nan
+    for jj in range(iy0, iy1):
+        cy = y0 + (jj + 0.5) * cell
+        for ii in range(ix0, ix1):
+            if occ[jj, ii]:
+                cx = x0 + (ii + 0.5) * cell
+                d2 = (cx - x) ** 2 + (cy - y) ** 2
+                if d2 < best:
+                    best = d2
+                    bx = cx
+                    by = cy
+    return best, bx, by
