@@ -336,8 +336,10 @@ class Episode:
         else:
             wants = rec.wants_field(obs.step, grid_changed, trace.sources_changed)
             fimg = self.controller.field_image(obs) if wants else None
+        if len(events) != len(trace.events):  # the loop's own events (contact, gave up) join the controller's
+            trace = dataclasses.replace(trace, events=tuple(events))
         rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
-                                scan=obs.scan, command=cmd, trace=dataclasses.replace(trace, events=tuple(events)),
+                                scan=obs.scan, command=cmd, trace=trace,
                                 distance_to_goal_m=self._dist, true_clearance_m=self._clear,
                                 contacts=self.sim.contacts, grid=self.grid, grid_changed=grid_changed, field=fimg))
 

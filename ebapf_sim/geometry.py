@@ -169,8 +169,8 @@ def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.
         hi = max(ta, tb)
         if hi - lo > math.pi:  # the interval crosses the +-pi cut: it is [hi, lo + 2 pi]
             lo, hi = hi, lo + _TWO_PI
-        k0 = np.searchsorted(ext, lo - _ANGLE_EPS, side="left")
-        k1 = np.searchsorted(ext, hi + _ANGLE_EPS, side="right")
+        k0 = _first_at_least(ext, lo - _ANGLE_EPS)
+        k1 = _first_above(ext, hi + _ANGLE_EPS)
         wxd = wx * dy - wy * dx
         for kk in range(k0, k1):
             k = kk - n if kk >= n else kk
@@ -189,3 +189,29 @@ def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.
         hit[k] = h
         if not h:
             ranges[k] = max_range
+
+
+@njit
+def _first_at_least(v: np.ndarray, x: float) -> int:  # pragma: no cover - compiled
+    """``np.searchsorted(v, x, "left")`` for ascending ``v`` (plain loops compile in a fraction of the time)."""
+    lo, hi = 0, v.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if v[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit
+def _first_above(v: np.ndarray, x: float) -> int:  # pragma: no cover - compiled
+    """``np.searchsorted(v, x, "right")`` for ascending ``v``."""
+    lo, hi = 0, v.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if v[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo

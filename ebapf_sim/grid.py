@@ -165,10 +165,16 @@ def _mark_hits(flat: np.ndarray, points: np.ndarray, hit: np.ndarray, x0: float,
             m += 1
     if m == 0:
         return 0
-    new = np.sort(fresh[:m])
+    for j in range(1, m):  # insertion sort: a few cells a step
+        f = fresh[j]
+        i = j - 1
+        while i >= 0 and fresh[i] > f:
+            fresh[i + 1] = fresh[i]
+            i -= 1
+        fresh[i + 1] = f
     added = 0
     for j in range(m):
-        f = new[j]
+        f = fresh[j]
         if flat[f]:
             continue  # a duplicate of the previous one
         flat[f] = True

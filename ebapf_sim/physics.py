@@ -69,6 +69,7 @@ class Simulation:
         self.space.on_collision(_ROBOT_TYPE, _OBSTACLE_TYPE, begin=begin, separate=separate)
         self._query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ ROBOT_CATEGORY)
         self._max_f = r.max_force_n
+        self._near: tuple[float, float, float, float] | None = None  # last clearance query: x, y, reach, distance
 
     @staticmethod
     def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
@@ -106,11 +107,27 @@ class Simulation:
         return self._touching > 0
 
     def clearance(self, max_distance: float = 5.0) -> float:
-        """True distance from the robot's disc to the nearest obstacle or wall (negative if overlapping)."""
+        """True distance from the robot's disc to the nearest obstacle or wall (negative if overlapping).
+
+        The query first looks only as far as the last answer plus the distance moved since (the
+        nearest shape, if static, cannot be farther): a nearest shape found within that radius is the
+        nearest one overall, whatever moved; only when none is found is the whole ``max_distance``
+        searched. A smaller query region is most of the query's cost.
+        """
         p = self.body.position
-        info = self.space.point_query_nearest((p.x, p.y), max_distance, self._query_filter)
+        x, y = p.x, p.y
+        q = self._near
+        info = None
+        if q is not None and q[2] == max_distance:
+            r = q[3] + math.hypot(x - q[0], y - q[1]) + 1e-6
+            if r < max_distance:
+                info = self.space.point_query_nearest((x, y), r, self._query_filter)
         if info is None:
+            info = self.space.point_query_nearest((x, y), max_distance, self._query_filter)
+        if info is None:
+            self._near = None
             return max_distance
+        self._near = (x, y, max_distance, info.distance)
         return info.distance - self.world.robot.radius_m
 
     def raycast(self, origin: np.ndarray, end: np.ndarray) -> tuple[float, np.ndarray] | None:

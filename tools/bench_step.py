@@ -17,6 +17,11 @@ breakdown), e.g. an imported real map.
 
 With ``--record`` it also runs the 20 m episode recorded to a temporary .rrd and reports
 ``record_ratio`` = recorded / unrecorded wall time of the same episode.
+
+With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
+importing numba, importing the package's step modules, the compiled kernels' first call when they
+must be compiled (an empty ``NUMBA_CACHE_DIR``) and when they load from that on-disk cache, each in
+a fresh interpreter (median of ``--repeats``).
 """
 
 from __future__ import annotations
@@ -24,7 +29,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -147,6 +155,49 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
     return statistics.median(times) * 1e6
 
 
+_FIRST_RUN = """
+import json, time
+t0 = time.perf_counter()
+import numba
+t1 = time.perf_counter()
+import numpy as np
+from ebapf_sim.episode import Episode
+from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.sensors import RangeSensor
+t2 = time.perf_counter()
+edges = np.array([[[0.0, 0.0], [4.0, 0.0]], [[4.0, 0.0], [4.0, 4.0]]])
+sen = RangeSensor(rays=8, range_m=3.0, fov_deg=360.0, noise_std_m=0.0, edges=edges, bounds=(0.0, 0.0, 4.0, 4.0))
+grid = OccupancyGrid((0.0, 0.0, 4.0, 4.0), 0.1)
+grid.integrate(sen.scan(np.array([2.0, 2.0]), 0.0))
+grid.nearest(2.0, 2.0, 1.0)
+t3 = time.perf_counter()
+print(json.dumps({"import_numba_s": t1 - t0, "import_step_modules_s": t2 - t1, "first_kernel_calls_s": t3 - t2}))
+"""
+
+
+def first_run(repeats: int) -> dict[str, float]:
+    """Import and kernel start-up costs of a fresh interpreter: compiling (empty cache) and loading the cache."""
+    out: dict[str, list[float]] = {}
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            env["NUMBA_CACHE_DIR"] = cache
+            for label in ("compile", "cached"):
+                t0 = time.perf_counter()
+                res = subprocess.run([sys.executable, "-c", _FIRST_RUN], env=env, capture_output=True, text=True,
+                                     check=True)
+                total = time.perf_counter() - t0
+                got = json.loads(res.stdout)
+                if label == "compile":
+                    out.setdefault("import_numba_s", []).append(got["import_numba_s"])
+                    out.setdefault("import_step_modules_s", []).append(got["import_step_modules_s"])
+                out.setdefault(f"kernels_{label}_s", []).append(got["first_kernel_calls_s"])
+                out.setdefault(f"process_{label}_s", []).append(total)
+    return {k: round(statistics.median(v), 3) for k, v in out.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -154,6 +205,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="episodes per figure (median)")
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
     ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
+    ap.add_argument("--first-run", action="store_true", help="also measure import, compile and cache-load costs")
     ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
     ap.add_argument("--controllers", default="apf,ebapf,ebapf_plus", help="with --world: controllers to time")
     args = ap.parse_args()
@@ -198,6 +250,8 @@ def main() -> None:
                 sizes.append(path.stat().st_size)
         out["record_ratio"] = round(statistics.median(ratios), 3)
         out["record_mb"] = round(statistics.median(sizes) / 1e6, 2)
+    if args.first_run:
+        out["first_run"] = first_run(args.repeats)
     if args.json:
         print(json.dumps(out))
         return
@@ -214,6 +268,8 @@ def main() -> None:
     print(f"  whole field image once: {out['big_full_field_us']:.0f} us")
     if args.record:
         print(f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f}, file {out['record_mb']:.1f} MB")
+    if args.first_run:
+        print("first run (s): " + ", ".join(f"{k} {v:.3f}" for k, v in out["first_run"].items()))
 
 
 def world_report(args: argparse.Namespace) -> None:

@@ -19,26 +19,32 @@ footer index, which rerun holds in memory until the file is closed, small)."""
 _STRIP_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
 
 
+# the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics, z
+_STEP, _TIME, _POS = 0, 1, slice(2, 4)
+_FORCES = slice(4, 4 + 2 * len(FORCES))
+_METRICS = 4 + 2 * len(FORCES)
+_Z = _METRICS + len(METRICS)
+_NCOL = _Z + 1
+
+
 class StepBuffer:
-    """Preallocated per-step arrays, turned into ``send_columns`` batches."""
+    """Preallocated per-step arrays, turned into ``send_columns`` batches.
+
+    One step is one row of scalars (:attr:`rows`: step, time, position, the four forces, the
+    metrics, the surface height), the beams' end points and hit mask, and the cells it added:
+    three array writes per step (four when cells were added).
+    """
 
     def __init__(self, capacity: int, rays: int):
         self.cap, self.rays = capacity, rays
-        self.step = np.zeros(capacity, np.int64)
-        self.time = np.zeros(capacity, np.float64)
-        self.pos = np.zeros((capacity, 2), np.float64)
-        self.forces = np.zeros((len(FORCES), capacity, 2), np.float64)
-        self.metrics = np.full((len(METRICS), capacity), np.nan, np.float64)
-        self.z = np.zeros(capacity, np.float64)
+        self.rows = np.full((capacity, _NCOL), np.nan, np.float64)
         self.ends = np.zeros((capacity, rays, 2), np.float64)
-        self.hits = np.zeros((capacity * rays, 2), np.float64)
-        self.hit_len = np.zeros(capacity, np.int64)
+        self.hit = np.zeros((capacity, rays), bool)
         self.occ = np.zeros((capacity * rays, 2), np.float64)  # newly known occupied cells (at most one per beam)
         self.occ_len = np.zeros(capacity, np.int64)
         self.no = 0
         self.has_scan = np.zeros(capacity, bool)
         self.n = 0
-        self.nh = 0
         self.prev: np.ndarray | None = None  # the last position of the previous batch
 
     @property
@@ -48,35 +54,26 @@ class StepBuffer:
     def append(self, rec: StepRecord, z: float, new_cells: np.ndarray) -> None:
         """One step, with the centres of the occupied cells that became known at it."""
         k = self.n
-        self.step[k] = rec.step
-        self.time[k] = rec.time_s
-        self.pos[k] = rec.position
         tr = rec.trace
-        f = self.forces
-        f[0, k], f[1, k], f[2, k], f[3, k] = tr.f_att, tr.f_rep, tr.f_src, tr.f_total
-        m = self.metrics
-        m[0, k] = rec.distance_to_goal_m
-        m[1, k] = math.hypot(rec.velocity[0], rec.velocity[1])
-        m[2, k] = math.hypot(tr.f_total[0], tr.f_total[1])
-        m[3, k] = rec.true_clearance_m
-        self.z[k] = z
+        p, v, fa, fr, fs, ft = rec.position, rec.velocity, tr.f_att, tr.f_rep, tr.f_src, tr.f_total
+        self.rows[k] = (rec.step, rec.time_s, p[0], p[1], fa[0], fa[1], fr[0], fr[1], fs[0], fs[1], ft[0], ft[1],
+                        rec.distance_to_goal_m, math.hypot(v[0], v[1]), math.hypot(ft[0], ft[1]),
+                        rec.true_clearance_m, z)
         scan = rec.scan
         self.ends[k] = scan.points
-        hits = scan.points[scan.hit]
-        h = hits.shape[0]
-        self.hits[self.nh:self.nh + h] = hits
-        self.hit_len[k] = h
+        self.hit[k] = scan.hit
         self.has_scan[k] = True
-        self.nh += h
         self._add_cells(k, new_cells)
         self.n = k + 1
 
     def _add_cells(self, k: int, cells: np.ndarray) -> None:
         c = cells.shape[0]
+        self.occ_len[k] = c
+        if c == 0:
+            return
         if self.no + c > self.occ.shape[0]:
             self.occ = np.concatenate([self.occ, np.zeros((max(c, self.occ.shape[0]), 2))])
         self.occ[self.no:self.no + c] = cells
-        self.occ_len[k] = c
         self.no += c
 
     def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float, z: float,
@@ -85,23 +82,22 @@ class StepBuffer:
         if self.full:
             raise RuntimeError("flush before append_pose")
         k = self.n
-        self.step[k], self.time[k], self.pos[k], self.z[k] = step, time_s, pos, z
-        self.metrics[:, k] = np.nan
-        self.metrics[0, k] = dist
-        self.hit_len[k] = 0
+        row = self.rows[k]
+        row[:] = np.nan
+        row[_STEP], row[_TIME], row[_POS], row[_Z] = step, time_s, pos, z
+        row[_METRICS] = dist
         self._add_cells(k, np.zeros((0, 2)) if new_cells is None else new_cells)
         self.has_scan[k] = False
         self.n = k + 1
 
     def last_position(self) -> tuple[float, float]:
-        p = self.pos[self.n - 1] if self.n else self.prev
+        p = self.rows[self.n - 1, _POS] if self.n else self.prev
         return (math.nan, math.nan) if p is None else (float(p[0]), float(p[1]))
 
     def clear(self) -> None:
         if self.n:
-            self.prev = self.pos[self.n - 1].copy()
+            self.prev = self.rows[self.n - 1, _POS].copy()
         self.n = 0
-        self.nh = 0
         self.no = 0
 
     def batches(self, root: str) -> Iterator[tuple[str, list[rr.TimeColumn], Any]]:
@@ -114,36 +110,39 @@ class StepBuffer:
         """
         n = self.n
         m = n if self.has_scan[n - 1] else n - 1
-        steps, times = self.step[:n].copy(), self.time[:n].copy()
-        pos = self.pos[:n].copy()
-        metrics = self.metrics[:, :n].copy()
+        rows = self.rows[:n]
+        steps, times = rows[:, _STEP].astype(np.int64), rows[:, _TIME].copy()
+        pos = rows[:, _POS].copy()
+        metrics = rows[:, _METRICS:_METRICS + len(METRICS)].T.copy()
         every = _time_columns(steps, times)
         yield entity_path("robot", root), every, rr.Points2D.columns(positions=pos)
         prev = np.vstack([pos[:1] if self.prev is None else self.prev[None], pos[:-1]])
         yield entity_path("path", root), every, rr.LineStrips2D.columns(strips=_segments(prev, pos))
-        xyz = np.column_stack([pos, self.z[:n]])
+        xyz = np.column_stack([pos, rows[:, _Z]])
         yield entity_path("surface_robot", root), every, rr.Points3D.columns(positions=xyz)
-        yield entity_path(METRICS[0], root), every, rr.Scalars.columns(scalars=metrics[0])
+        yield entity_path(METRICS[0], root), every, rr.Scalars.columns(scalars=metrics[0].copy())
         occ_len = self.occ_len[:n].copy()
         if occ_len.any():
-            rows = np.flatnonzero(occ_len)  # only the steps that added cells
-            cells = _time_columns(steps[rows].copy(), times[rows].copy())
+            cut = np.flatnonzero(occ_len)  # only the steps that added cells
+            cells = _time_columns(steps[cut].copy(), times[cut].copy())
             yield entity_path("occupancy", root), cells, rr.Points2D.columns(
-                positions=self.occ[:self.no].copy()).partition(occ_len[rows])
+                positions=self.occ[:self.no].copy()).partition(occ_len[cut])
         if m == 0:
             return
         idx = every if m == n else _time_columns(steps[:m].copy(), times[:m].copy())
         pos = pos[:m]
         for i, name in enumerate(METRICS[1:], start=1):
             yield entity_path(name, root), idx, rr.Scalars.columns(scalars=metrics[i, :m].copy())
+        forces = rows[:m, _FORCES].reshape(m, len(FORCES), 2)
         for i, key in enumerate(FORCES):
             yield entity_path(key, root), idx, rr.Arrows2D.columns(origins=pos.copy(),
-                                                                   vectors=force_arrows(self.forces[i, :m]))
+                                                                   vectors=force_arrows(forces[:, i]))
         origins = np.broadcast_to(pos[:, None, :], (m, self.rays, 2))
         rays = _segments(origins.reshape(-1, 2), self.ends[:m].reshape(-1, 2))
         yield entity_path("scan", root), idx, rr.LineStrips2D.columns(strips=rays).partition(np.full(m, self.rays))
-        lens = self.hit_len[:m].copy()
-        hits = self.hits[:int(lens.sum())].copy()
+        hit = self.hit[:m]
+        lens = hit.sum(axis=1).astype(np.int64)
+        hits = self.ends[:m][hit]  # a copy: the hit end points, step by step in beam order
         yield entity_path("hits", root), idx, rr.Points2D.columns(positions=hits).partition(lens)
 
 

@@ -55,6 +55,7 @@ _EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel
                  "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
                  "interrupted": rr.TextLogLevel.WARN}
 _TERMINAL_KINDS = ("goal_reached", "timeout")
+_NO_CELLS = np.zeros((0, 2))
 _ROOT_RE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
 
 
@@ -392,6 +393,8 @@ class RerunRecorder:
     def _new_cells(self, grid: Any) -> np.ndarray:
         """Centres of the occupied cells that became known since the last call (a copy)."""
         n = grid.n_occupied
+        if n == self._occ_n:
+            return _NO_CELLS
         cells = grid.occupied_centers[self._occ_n:n].copy()
         self._occ_n = n
         return cells
