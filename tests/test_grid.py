@@ -76,3 +76,53 @@ def test_line_clearance_agrees_with_a_densely_sampled_segment():
         c = g.occupied_centers
         dense = float(np.sqrt(((pts[:, None, :] - c[None]) ** 2).sum(-1).min()))
         assert g.line_clearance(a, b, cap) == pytest.approx(min(cap, dense), abs=float(np.hypot(*(b - a))) / 4000)
+
+
+def test_nearest_is_the_argmin_over_the_window_exactly():
+    rng = np.random.default_rng(8)
+    for _ in range(60):
+        g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
+        g.mark_points(rng.uniform(0.0, 10.0, size=(int(rng.integers(0, 60)), 2)))
+        if rng.random() < 0.3:  # ties: cells symmetric about the query point
+            g.mark_points(np.array([[4.05, 5.05], [6.05, 5.05], [5.05, 4.05], [5.05, 6.05]]))
+        x, y = (5.05, 5.05) if rng.random() < 0.3 else rng.uniform(-0.5, 10.5, 2)
+        r = float(rng.uniform(0.1, 3.0))
+        cand = g.window(x, y, r)
+        got = g.nearest(x, y, r)
+        if cand.shape[0] == 0:
+            assert got is None
+            continue
+        d2 = (cand[:, 0] - x) ** 2 + (cand[:, 1] - y) ** 2
+        k = int(np.argmin(d2))
+        assert got == (float(d2[k]), float(cand[k, 0]), float(cand[k, 1]))
+
+
+def test_nearest_sees_cells_cleared_from_the_map():
+    g = OccupancyGrid((0.0, 0.0, 10.0, 10.0), 0.1)
+    g.mark_points(np.array([[5.05, 5.05], [6.05, 5.05]]))
+    assert g.nearest(5.0, 5.0, 2.0)[1:] == pytest.approx((5.05, 5.05))
+    g.occ[50, 50] = False  # read from the map every call: nothing to invalidate
+    assert g.nearest(5.0, 5.0, 2.0)[1:] == pytest.approx((6.05, 5.05))
+
+
+def test_integrate_appends_new_cells_once_in_flat_order_and_grows():
+    g = OccupancyGrid((0.0, 0.0, 100.0, 100.0), 0.1)
+    rng = np.random.default_rng(3)
+    seen: list[int] = []
+    for _ in range(30):
+        pts = rng.uniform(0.0, 100.0, size=(40, 2))
+        pts[5] = pts[0]  # a duplicate within one scan
+        hit = rng.random(40) < 0.8
+        n = pts.shape[0]
+        scan_flat = (pts[hit] * (1.0 / 0.1)).astype(np.intp) @ np.array([1, g.nx])
+        fresh = sorted(set(scan_flat.tolist()) - set(seen))
+        from ebapf_sim.sensors import Scan
+
+        added = g.integrate(Scan(origin=np.zeros(2), angles=np.zeros(n), ranges=np.zeros(n), hit=hit, points=pts))
+        assert added == len(fresh)
+        seen.extend(fresh)
+    assert g.n_occupied == len(seen) > 256  # grew past its first allocation
+    iy, ix = np.divmod(np.array(seen), g.nx)
+    np.testing.assert_array_equal(g.occupied_centers, g.center(ix, iy))
+    assert g.occ.sum() == len(seen)
+    assert g.bbox == (int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1)

@@ -125,3 +125,24 @@ def test_the_step_guard_refuses_a_substep_longer_than_the_radius():
     Simulation.check_step(w, dt=0.05, substeps=2)
     with pytest.raises(ValueError, match="dt_s/substeps too large"):
         Simulation.check_step(w, dt=0.25, substeps=1)
+
+
+def test_bounded_clearance_query_equals_the_full_query_along_a_walk(world_of):
+    """The clearance query that looks only as far as the last answer + the motion gives the full query's value."""
+    w = world_of("cluttered")
+    sim = Simulation(w, dt=DT, substeps=SUBSTEPS)
+    full = Simulation(w, dt=DT, substeps=SUBSTEPS)
+    rng = np.random.default_rng(4)
+    for _ in range(400):
+        f = rng.normal(0.0, 6.0, 2)
+        sim.step(f)
+        full.step(f)
+        full._near = None  # no bound: the whole 5 m
+        assert sim.clearance() == full.clearance()
+    # teleported far away from the last answer: still the true distance (the bound is only a first try)
+    sim.body.position = (10.0, 19.0)
+    sim.space.reindex_shapes_for_body(sim.body)
+    full.body.position = (10.0, 19.0)
+    full.space.reindex_shapes_for_body(full.body)
+    full._near = None
+    assert sim.clearance() == full.clearance()

@@ -108,10 +108,55 @@ def test_sorted_kernel_equals_all_pairs_kernel():
         n = int(rng.integers(1, 90))
         ang = np.sort(rng.uniform(-math.pi, math.pi, n))
         dirs = np.column_stack([np.cos(ang), np.sin(ang)])
-        r1, h1 = cast_rays(np.zeros(2), dirs, a, d, 2.5)
-        r2, h2 = cast_rays_sorted(np.zeros(2), dirs, ang, a, d, 2.5)
+        a[0] = a[1]
+        d[0] = 0.0  # a degenerate (zero-length) segment never hits
+        origin = rng.uniform(-0.5, 0.5, 2)
+        r1, h1 = cast_rays(origin, dirs, a, d, 2.5)
+        r2, h2 = cast_rays_sorted(origin, dirs, ang, a, d, 2.5)
         np.testing.assert_array_equal(h1, h2)
-        np.testing.assert_allclose(r1, r2, atol=1e-12)
+        np.testing.assert_array_equal(r1, r2)  # the same arithmetic: bit for bit
+        keep = np.flatnonzero(rng.random(40) < 0.5).astype(np.int32)  # only some segments (a bucket)
+        r3, h3 = cast_rays_sorted(origin, dirs, ang, a, d, 2.5, idx=keep)
+        r4, h4 = cast_rays(origin, dirs, a[keep], d[keep], 2.5)
+        np.testing.assert_array_equal(h3, h4)
+        np.testing.assert_array_equal(r3, r4)
+
+
+def test_edge_index_casts_unsorted_directions(world_of):
+    from ebapf_sim.geometry import EdgeIndex
+    from tests.oracles import cast_rays
+
+    w = world_of("cluttered")
+    idx = EdgeIndex(w.edges(), reach_m=3.0, bounds=w.bounds)
+    rng = np.random.default_rng(6)
+    for p in rng.uniform([0.5, 0.5], [19.5, 19.5], size=(20, 2)):
+        ang = rng.uniform(-math.pi, math.pi, 50)
+        dirs = np.column_stack([np.cos(ang), np.sin(ang)])
+        r1, h1 = idx.cast(p, dirs, 3.0)
+        r2, h2 = cast_rays(p, dirs, idx.a, idx.d, 3.0)
+        np.testing.assert_array_equal(h1, h2)
+        np.testing.assert_array_equal(r1, r2)
+
+
+@pytest.mark.slow
+def test_kernels_run_without_a_writable_cache_directory(tmp_path):
+    """No cache directory numba could write: the kernels are compiled in the process and give the same ranges."""
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = ("import numpy as np; from ebapf_sim.geometry import cast_rays_sorted, _cast_kernel;"
+            "a = np.array([[1.0, -1.0]]); d = np.array([[0.0, 2.0]]); ang = np.array([0.0]);"
+            "r, h = cast_rays_sorted(np.zeros(2), np.array([[1.0, 0.0]]), ang, a, d, 3.0);"
+            "print(r[0], bool(h[0]), _cast_kernel._cache.__class__.__name__)")
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # a file, so no directory can be made below it
+    env = {**os.environ, "PYTHONPATH": root, "NUMBA_CACHE_DIR": str(blocked / "cache"),
+           "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1.0", "True", "NullCache"]
 
 
 def test_edge_index_buckets_hold_every_reachable_edge(world_of):
