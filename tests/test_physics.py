@@ -137,12 +137,12 @@ def test_bounded_clearance_query_equals_the_full_query_along_a_walk(world_of):
         f = rng.normal(0.0, 6.0, 2)
         sim.step(f)
         full.step(f)
-        full._near = None  # no bound: the whole 5 m
+        full._near = [None]  # no bound: the whole 5 m
         assert sim.clearance() == full.clearance()
     # teleported far away from the last answer: still the true distance (the bound is only a first try)
     sim.body.position = (10.0, 19.0)
     sim.space.reindex_shapes_for_body(sim.body)
     full.body.position = (10.0, 19.0)
     full.space.reindex_shapes_for_body(full.body)
-    full._near = None
+    full._near = [None]
     assert sim.clearance() == full.clearance()
