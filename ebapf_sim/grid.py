@@ -22,7 +22,6 @@ import numpy as np
 from ebapf_sim.jit import njit
 from ebapf_sim.sensors import Scan
 
-
 CARVE_MARGIN_CELLS = 1.0
 """A beam clears cells only up to this many cells short of its end (the wall it hit keeps its cells)."""
 
