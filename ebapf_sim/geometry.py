@@ -191,6 +191,21 @@ def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.
             ranges[k] = max_range
 
 
+def end_points(origin: np.ndarray, dirs: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """``origin + dirs * ranges[:, None]`` (the same arithmetic, one compiled loop: small numpy calls cost more)."""
+    out = np.empty((dirs.shape[0], 2))
+    _end_points(float(origin[0]), float(origin[1]), dirs, ranges, out)
+    return out
+
+
+@njit
+def _end_points(ox: float, oy: float, dirs: np.ndarray, ranges: np.ndarray,
+                out: np.ndarray) -> None:  # pragma: no cover - compiled
+    for k in range(dirs.shape[0]):
+        out[k, 0] = ox + dirs[k, 0] * ranges[k]
+        out[k, 1] = oy + dirs[k, 1] * ranges[k]
+
+
 @njit
 def _first_at_least(v: np.ndarray, x: float) -> int:  # pragma: no cover - compiled
     """``np.searchsorted(v, x, "left")`` for ascending ``v`` (plain loops compile in a fraction of the time)."""

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ebapf_sim.geometry import EdgeIndex, wrap_angle
+from ebapf_sim.geometry import EdgeIndex, end_points, wrap_angle
 
 if TYPE_CHECKING:
     from ebapf_sim.moving import MovingShapes
@@ -86,7 +86,7 @@ class RangeSensor:
         if self.noise_std_m > 0.0 and rng is not None:
             noisy = ranges + rng.normal(0.0, self.noise_std_m, ranges.shape[0])
             ranges = np.where(hit, np.clip(noisy, 0.0, self.range_m), ranges)
-        points = origin + dirs * ranges[:, None]
+        points = end_points(origin, dirs, ranges)
         return Scan(origin=origin, angles=angles, ranges=ranges, hit=hit, points=points)
 
     def clone(self) -> RangeSensor:
