@@ -100,6 +100,7 @@ class Simulation:
         for other in (_OBSTACLE_TYPE, _MOVER_TYPE, _ROBOT_TYPE):
             self.space.on_collision(_ROBOT_TYPE, other, begin=begin, separate=separate)
         self._query_filters = [pymunk.ShapeFilter(group=k + 1) for k in range(n)]
+        self._solo = n == 1 and not self._mover_bodies
         # each robot's last clearance query: (x, y, reach, distance), or None
         self._near: list[tuple[float, float, float, float] | None] = [None] * n
 
@@ -161,6 +162,9 @@ class Simulation:
     def step(self, force: np.ndarray) -> None:
         """Advance one control period with ``force`` (N, world frame): ``(2,)`` for robot 0 alone, or
         ``(n_robots, 2)``; each robot's force is clipped to its ``max_force``."""
+        if self._solo and len(force) == 2:  # one robot and nothing moving: the common case, in a few calls
+            self._step_one(float(force[0]), float(force[1]))
+            return
         forces = np.asarray(force, dtype=float).reshape(-1, 2)
         clipped = []
         for k in range(forces.shape[0]):
@@ -200,6 +204,21 @@ class Simulation:
         for body, target in zip(self._mover_bodies, targets, strict=True):
             body.position = target
         self.time_s = t_next
+
+    def _step_one(self, fx: float, fy: float) -> None:
+        """:meth:`step` for a lone robot in a static world (the same operations, without the bookkeeping)."""
+        n = math.hypot(fx, fy)
+        cap = self._max_f[0]
+        if n > cap:
+            fx, fy = fx * cap / n, fy * cap / n
+        body, space, h, vmax = self.body, self.space, self.h, self._vmax[0]
+        for _ in range(self.substeps):
+            body.force = (fx, fy)
+            space.step(h)
+            v = body.velocity
+            if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
+                body.velocity = v * (vmax / v.length)
+        self.time_s = self.time_s + self.dt
 
     @property
     def touching(self) -> bool:
