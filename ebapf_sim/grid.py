@@ -199,8 +199,7 @@ class OccupancyGrid:
         read from :attr:`occ` every call (one compiled pass over the window), so it holds whatever
         the map holds now.
         """
-        iy0, iy1, ix0, ix1 = self._window_bounds(x, y, radius_m)
-        d2, cx, cy = _nearest_in(self.occ, iy0, iy1, ix0, ix1, x, y, self.x0, self.y0, self.cell_m)
+        d2, cx, cy = _nearest_in(self.occ, x, y, radius_m, self.x0, self.y0, self.cell_m)
         if d2 == math.inf:
             return None
         return d2, cx, cy
@@ -272,9 +271,17 @@ def _mark_hits(flat: np.ndarray, points: np.ndarray, hit: np.ndarray, x0: float,
 
 
 @njit
-def _nearest_in(occ: np.ndarray, iy0: int, iy1: int, ix0: int, ix1: int, x: float, y: float, x0: float, y0: float,
+def _nearest_in(occ: np.ndarray, x: float, y: float, radius_m: float, x0: float, y0: float,
                 cell: float) -> tuple[float, float, float]:  # pragma: no cover - compiled
-    """Squared distance and centre of the nearest occupied cell of ``occ[iy0:iy1, ix0:ix1]`` (inf if none)."""
+    """Squared distance and centre of the nearest occupied cell of the window of ``radius_m`` around ``(x, y)``
+    (the cells of :meth:`OccupancyGrid._window_bounds`, the same arithmetic); ``inf`` if there is none."""
+    ny, nx = occ.shape
+    inv = 1.0 / cell
+    r = radius_m * inv
+    ix0 = max(int(math.floor((x - x0) * inv - r)), 0)
+    ix1 = min(int(math.floor((x - x0) * inv + r)) + 1, nx)
+    iy0 = max(int(math.floor((y - y0) * inv - r)), 0)
+    iy1 = min(int(math.floor((y - y0) * inv + r)) + 1, ny)
     best = math.inf
     bx = by = math.nan
     for jj in range(iy0, iy1):
