@@ -30,6 +30,11 @@ class ApfParams(FieldParams):
         eq_window_s: progress window of the equilibrium detector (s).
         eq_progress_m: net displacement over the window below which the robot is stuck (m).
         max_equilibria: give up after this many detected equilibria (0: never).
+        max_waits: in a world that moves (the map forgets: ``map_forget``), equilibria not counted
+            towards ``max_equilibria``: there an equilibrium may be a wait for a mover or another robot to
+            pass, so the controller keeps waiting this many detection windows before it gives up (a real
+            minimum, or two robots deadlocked, still ends). A static world's map keeps every hit, and
+            nothing is waited for.
     """
 
     v_mps: float = 0.8
@@ -38,12 +43,15 @@ class ApfParams(FieldParams):
     eq_window_s: float = 2.0
     eq_progress_m: float = 0.15
     max_equilibria: int = 1
+    max_waits: int = 5
 
     def __post_init__(self) -> None:
         FieldParams.__post_init__(self)
         require_positive(self, ("v_mps", "f_sat_n", "kv", "eq_window_s", "eq_progress_m"))
         if self.max_equilibria < 0:
             raise ValueError("max_equilibria: must be >= 0")
+        if self.max_waits < 0:
+            raise ValueError("max_waits: must be >= 0")
 
 
 @register("apf")
@@ -65,6 +73,7 @@ class ApfController:
                                             progress_m=self.params.eq_progress_m)
         self.equilibria = 0
         self.sources_injected = 0
+        self.waits = 0
 
     def counters(self) -> dict[str, int]:
         """Episode totals: equilibria detected and virtual sources injected."""
@@ -96,11 +105,15 @@ class ApfController:
         give_up = False
         if eq:
             self.equilibria += 1
+            mx = self.params.max_equilibria
+            max_waits = getattr(self.params, "max_waits", 0)  # a subclass that never gives up need not have it
+            moving = bool(mx) and obs.grid.forget and self.waits < max_waits
+            self.waits += moving
             events.append(Event("equilibrium", obs.step, xy(obs.position),
                                 f"no progress over {self.params.eq_window_s:g} s, |F| = "
-                                f"{float(np.hypot(*sample.f_total)):.3f} N"))
-            mx = self.params.max_equilibria
-            if mx and self.equilibria >= mx:
+                                f"{float(np.hypot(*sample.f_total)):.3f} N"
+                                + (f" (a world that moves: wait {self.waits} of {max_waits})" if moving else "")))
+            if mx and self.equilibria - self.waits >= mx:
                 give_up = True
             elif self.on_equilibrium(obs, sample, events):
                 changed = True
