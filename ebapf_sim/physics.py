@@ -65,7 +65,8 @@ class Simulation:
                 parts[0].filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
             else:
                 ring = np.asarray(mover.vertices, dtype=float)
-                parts = [_segment(body, a, b, _MOVER_TYPE) for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)]
+                parts = [_segment(body, a, b, _MOVER_TYPE)
+                         for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)]
             self.space.add(body, *parts)
             self._mover_bodies.append(body)
         self.bodies: list[pymunk.Body] = []
@@ -91,6 +92,9 @@ class Simulation:
         self._radius = [a.robot.radius_m for a in world.agents]
         self.contacts_by_kind = np.zeros((n, 3), dtype=np.int64)
         self._touching_kind = np.zeros((n, 3), dtype=np.int64)
+        self.closing: dict[int, tuple[float, float]] = {}
+        """Per robot, at its last contact with a mover or a robot: ``(robot's, other's)`` speed towards the
+        other along the contact normal (m/s): a person walking into a waiting robot is ``(0, v)``."""
 
         def begin(arbiter, space, data) -> None:
             self._touch(arbiter, +1)
@@ -117,6 +121,8 @@ class Simulation:
             self._touching_kind[k, kind] = now
             if before == 0 and now == 1:
                 self.contacts_by_kind[k, kind] += 1
+                if kind:  # a mover or a robot: who was closing in on whom, along the contact normal
+                    self.closing[k] = _closing_speeds(me, other, arbiter)
 
     @staticmethod
     def check_step(world: WorldSpec, *, dt: float, substeps: int) -> None:
@@ -169,12 +175,7 @@ class Simulation:
         forces = np.asarray(force, dtype=float).reshape(-1, 2)
         clipped = []
         for k in range(forces.shape[0]):
-            fx, fy = float(forces[k, 0]), float(forces[k, 1])
-            n = math.hypot(fx, fy)
-            cap = self._max_f[k]
-            if n > cap:
-                fx, fy = fx * cap / n, fy * cap / n
-            clipped.append((fx, fy))
+            clipped.append(clip_force(float(forces[k, 0]), float(forces[k, 1]), self._max_f[k]))
         t_next = (self.steps + 1) * self.dt
         targets = []
         for mover, body in zip(self.world.movers, self._mover_bodies, strict=True):
@@ -271,3 +272,36 @@ def _segment(body: pymunk.Body, a, b, collision_type: int) -> pymunk.Segment:
     seg.collision_type = collision_type
     seg.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
     return seg
+
+
+def _closing_speeds(me: pymunk.Shape, other: pymunk.Shape, arbiter) -> tuple[float, float]:
+    """``(me towards other, other towards me)`` speeds (m/s) along the normal from my centre to the contact."""
+    pts = arbiter.contact_point_set.points
+    c = me.body.position
+    p = pts[0].point_a if pts else other.body.position
+    nx, ny = p.x - c.x, p.y - c.y
+    d = math.hypot(nx, ny)
+    if d == 0.0:
+        return 0.0, 0.0
+    nx, ny = nx / d, ny / d
+    vm, vo = me.body.velocity, other.body.velocity
+    return vm.x * nx + vm.y * ny, -(vo.x * nx + vo.y * ny)
+
+
+def clip_force(fx: float, fy: float, cap: float) -> tuple[float, float]:
+    """``(fx, fy)`` scaled down to magnitude ``cap`` if it is larger; finite for any finite force.
+
+    Raises ``ValueError`` for a force that is not finite (a NaN command must not reach the physics).
+    """
+    if not (math.isfinite(fx) and math.isfinite(fy)):
+        raise ValueError(f"force ({fx}, {fy}) N is not finite")
+    n = math.hypot(fx, fy)
+    if n <= cap:
+        return fx, fy
+    cx, cy = fx * cap / n, fy * cap / n
+    if not (math.isfinite(cx) and math.isfinite(cy)):  # |F| near the float limit: inf / inf would be NaN
+        m = max(abs(fx), abs(fy))
+        ux, uy = fx / m, fy / m
+        k = cap / math.hypot(ux, uy)
+        cx, cy = ux * k, uy * k
+    return cx, cy

@@ -33,8 +33,8 @@ def scene(*, movers=(), robots=None, obstacles=(), size=10.0, robot=None, goal=N
 
 
 CIRCLE_MOVER = {"circle": {"center": [5.0, 2.0], "radius": 0.4}, "path": [[5.0, 2.0], [5.0, 8.0]], "speed": 0.7}
-SQUARE_MOVER = {"polygon": [[7.0, 7.0], [7.6, 7.0], [7.6, 7.6], [7.0, 7.6]], "path": [[7.3, 7.3], [2.0, 7.3], [2.0, 4.0]],
-                "speed": 0.5, "mode": "loop", "start_offset_m": 1.25}
+SQUARE_MOVER = {"polygon": [[7.0, 7.0], [7.6, 7.0], [7.6, 7.6], [7.0, 7.6]],
+                "path": [[7.3, 7.3], [2.0, 7.3], [2.0, 4.0]], "speed": 0.5, "mode": "loop", "start_offset_m": 1.25}
 
 
 # --- kinematics --------------------------------------------------------------------------------------

@@ -23,12 +23,16 @@ from ebapf_sim.cli.common import (
     err,
     fail,
     map_options,
+    note_optimal,
     open_world,
     out,
     parse_sets,
     progress,
+    write_failed,
 )
 from ebapf_sim.controllers import ParamError
+from ebapf_sim.controllers.registry import canonical_name
+from ebapf_sim.fileio import OutputWriteError
 from ebapf_sim.signals import sigterm_as_interrupt
 from ebapf_sim.world import WorldError
 
@@ -38,7 +42,7 @@ def run(
                                         "(MovingAI .map, ROS .yaml; see the map options).")],
     controller: Annotated[str, typer.Option("--controller", "-c", help="Controller name: "
                                             "apf | ebapf | ... (see `ebapf controllers`).")] = "ebapf",
-    seed: Annotated[int, typer.Option(help="Episode seed (drives sensor noise and the sources).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Episode seed (drives sensor noise and the sources).")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="Control steps before giving up (default: automatic, "
                                                   "at least 4000; the max_steps parameter).",
                                                   min=1)] = None,
@@ -51,15 +55,22 @@ def run(
     cell_m: CellOpt = None, radius_m: RadiusOpt = None, rays: RaysOpt = None, range_m: RangeOpt = None,
 ) -> None:
     """Run one episode and print its result."""
-    from ebapf_sim.episode import check_params, run_episode
+    from ebapf_sim.episode import check_params, run_episode, split_params
+    from ebapf_sim.params import check_recording_size
 
     try:
         w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
                                             radius_m=radius_m, rays=rays, range_m=range_m))
         overrides = parse_sets(set_)
         if max_steps is not None:
+            given = next((k for k in overrides if canonical_name(k) == "max_steps"), None)
+            if given is not None:
+                raise BadInput(f"--max-steps and --set {given}: both set max_steps; give one of them")
             overrides["max_steps"] = str(max_steps)
         check_params(w, controller, overrides)  # validate everything before any file is touched
+        if record is not None:
+            sim, _ = split_params(w.agents[0].controller or controller, overrides, w)
+            check_recording_size(sim, w)
         recorder, path = _open_recorder(record, w.name, controller, seed) if record is not None else (None, None)
     except (BadInput, ParamError) as exc:
         raise fail(str(exc)) from None
@@ -67,11 +78,15 @@ def run(
     with sigterm_as_interrupt(), progress("steps", enabled=not json_out) as show:
         tick = None if show is None else (lambda step: show(step, 0) if step % 50 == 0 else None)
         try:
+            note_optimal(w)  # computed after the episode
             res = run_episode(w, controller, seed=seed, params=overrides, recorder=recorder, on_step=tick,
                               compute_optimal=True)
         except KeyboardInterrupt:
-            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if path else "stopped"))
+            kept = recorder is not None and recorder.begun and path is not None and path.exists()
+            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if kept else "stopped"))
             raise typer.Exit(130) from None
+        except OutputWriteError as exc:
+            raise write_failed(exc) from None
         except (ParamError, WorldError) as exc:  # a check that needs the world and the robot together
             raise fail(str(exc)) from None
     d = res.as_dict()
@@ -106,7 +121,8 @@ def print_summary(d: dict[str, Any], recorded: Path | None = None) -> None:
     if robots is not None:
         reached = sum(bool(r["reached_goal"]) for r in robots)
         out.print(f"  {reached} of {len(robots)} robots reached their goals · steps {d['steps']} of "
-                  f"{d['max_steps']} ({d['sim_time_s']:.1f} s simulated) · {_contacts(d)} · wall {d['wall_time_s']:.2f} s")
+                  f"{d['max_steps']} ({d['sim_time_s']:.1f} s simulated) · {_contacts(d)} · "
+                  f"wall {d['wall_time_s']:.2f} s")
         for r in robots:
             out.print(f"  robot {r['robot']} ({r['controller']}): {_OUTCOMES.get(r['outcome'], r['outcome'])} at step "
                       f"{r['steps']} · path {r['path_length_m']:.2f} m{_ratio(r)} · {_contacts(r)} · min clearance "
