@@ -210,10 +210,7 @@ class Simulation:
 
     def _step_one(self, fx: float, fy: float) -> None:
         """:meth:`step` for a lone robot in a static world (the same operations, without the bookkeeping)."""
-        n = math.hypot(fx, fy)
-        cap = self._max_f[0]
-        if n > cap:
-            fx, fy = fx * cap / n, fy * cap / n
+        fx, fy = clip_force(fx, fy, self._max_f[0])
         body, space, h, vmax = self.body, self.space, self.h, self._vmax[0]
         for _ in range(self.substeps):
             body.force = (fx, fy)
@@ -221,7 +218,8 @@ class Simulation:
             v = body.velocity
             if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
                 body.velocity = v * (vmax / v.length)
-        self.time_s = self.time_s + self.dt
+        self.steps += 1
+        self.time_s = self.steps * self.dt
 
     @property
     def touching(self) -> bool:

@@ -146,3 +146,18 @@ def test_bounded_clearance_query_equals_the_full_query_along_a_walk(world_of):
     full.space.reindex_shapes_for_body(full.body)
     full._near = [None]
     assert sim.clearance() == full.clearance()
+
+
+def test_a_lone_robot_steps_like_a_fleet_of_one():
+    """The lone-robot fast path keeps the general path's clip, NaN refusal and clock."""
+    a = sim_at()
+    b = sim_at()
+    b._solo = False  # the general path
+    for f in ([3.0, 1.0], [1e308, -1e308], [0.0, 0.0], [-40.0, 2.0]):
+        a.step(np.array(f))
+        b.step(np.array(f))
+        assert a.position.tolist() == b.position.tolist() and a.velocity.tolist() == b.velocity.tolist()
+        assert (a.steps, a.time_s) == (b.steps, b.time_s)
+    for sim in (a, b):
+        with pytest.raises(ValueError, match="not finite"):
+            sim.step(np.array([math.nan, 0.0]))
