@@ -105,6 +105,9 @@ class Simulation:
         for other in (_OBSTACLE_TYPE, _MOVER_TYPE, _ROBOT_TYPE):
             self.space.on_collision(_ROBOT_TYPE, other, begin=begin, separate=separate)
         self._query_filters = [pymunk.ShapeFilter(group=k + 1) for k in range(n)]
+        self._solo = n == 1 and not self._mover_bodies
+        # each robot's last clearance query: (x, y, reach, distance), or None
+        self._near: list[tuple[float, float, float, float] | None] = [None] * n
 
     def _touch(self, arbiter, delta: int) -> None:
         a, b = arbiter.shapes
@@ -166,6 +169,9 @@ class Simulation:
     def step(self, force: np.ndarray) -> None:
         """Advance one control period with ``force`` (N, world frame): ``(2,)`` for robot 0 alone, or
         ``(n_robots, 2)``; each robot's force is clipped to its ``max_force``."""
+        if self._solo and len(force) == 2:  # one robot and nothing moving: the common case, in a few calls
+            self._step_one(float(force[0]), float(force[1]))
+            return
         forces = np.asarray(force, dtype=float).reshape(-1, 2)
         clipped = []
         for k in range(forces.shape[0]):
@@ -202,6 +208,19 @@ class Simulation:
         self.time_s = t_next
         self.steps += 1
 
+    def _step_one(self, fx: float, fy: float) -> None:
+        """:meth:`step` for a lone robot in a static world (the same operations, without the bookkeeping)."""
+        fx, fy = clip_force(fx, fy, self._max_f[0])
+        body, space, h, vmax = self.body, self.space, self.h, self._vmax[0]
+        for _ in range(self.substeps):
+            body.force = (fx, fy)
+            space.step(h)
+            v = body.velocity
+            if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
+                body.velocity = v * (vmax / v.length)
+        self.steps += 1
+        self.time_s = self.steps * self.dt
+
     @property
     def touching(self) -> bool:
         """Whether robot 0 is in contact with anything right now."""
@@ -209,11 +228,28 @@ class Simulation:
 
     def clearance(self, max_distance: float = 5.0, k: int = 0) -> float:
         """True distance from robot ``k``'s disc to the nearest obstacle, wall, mover or other robot
-        (negative if overlapping)."""
+        (negative if overlapping).
+
+        The query first looks only as far as the last answer plus the distance the robot moved since:
+        a shape found within that radius is the nearest one overall (whatever else moved, the query
+        returns the nearest within its radius); only when none is found there is the whole
+        ``max_distance`` searched. The query's region is most of its cost.
+        """
         p = self.bodies[k].position
-        info = self.space.point_query_nearest((p.x, p.y), max_distance, self._query_filters[k])
+        x, y = p.x, p.y
+        flt = self._query_filters[k]
+        q = self._near[k]
+        info = None
+        if q is not None and q[2] == max_distance:
+            r = q[3] + math.hypot(x - q[0], y - q[1]) + 1e-6
+            if r < max_distance:
+                info = self.space.point_query_nearest((x, y), r, flt)
         if info is None:
+            info = self.space.point_query_nearest((x, y), max_distance, flt)
+        if info is None:
+            self._near[k] = None
             return max_distance
+        self._near[k] = (x, y, max_distance, info.distance)
         return info.distance - self._radius[k]
 
     def raycast(self, origin: np.ndarray, end: np.ndarray, k: int = 0) -> tuple[float, np.ndarray] | None:

@@ -493,6 +493,8 @@ class RerunRecorder:
     def _new_cells(self, grid: Any) -> np.ndarray:
         """Centres of the occupied cells that became known since the last call (a copy)."""
         n = grid.n_occupied
+        if n == self._occ_n:
+            return _NO_CELLS
         cells = grid.occupied_centers[self._occ_n:n].copy()
         self._occ_n = n
         return cells
