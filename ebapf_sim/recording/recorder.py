@@ -328,6 +328,9 @@ class RerunRecorder:
             self._flush()
             # without wall_time_s: the same episode gives the same recording (``rerun rrd compare`` passes)
             deterministic = {k: v for k, v in result.items() if k != "wall_time_s"}
+            if "robots" in deterministic:  # a fleet: each robot's result without its wall time too
+                deterministic["robots"] = [{k: v for k, v in r.items() if k != "wall_time_s"}
+                                           for r in deterministic["robots"]]
             self._stream.send_property(self._prop("result"), rr.AnyValues(**_plain(deterministic)))
         finally:
             self.close()
