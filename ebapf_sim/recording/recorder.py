@@ -5,6 +5,7 @@ Also the stream setup (deterministic chunking, no wall-clock timeline) and the `
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -49,6 +50,7 @@ from ebapf_sim.recording.style import (
     entity_path,
     join_path,
 )
+from ebapf_sim.recording.template import Template
 from ebapf_sim.types import Event, FieldImage, StepRecord, VirtualSource, Viz
 
 APP_ID = "ebapf_sim"
@@ -58,6 +60,23 @@ _EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel
                  "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
                  "interrupted": rr.TextLogLevel.WARN}
 _TERMINAL_KINDS = ("goal_reached", "timeout")
+# the occasional entities' constant parts, converted once (see ebapf_sim.recording.template)
+_T_SOURCES = Template(rr.Points2D([(0.0, 0.0)], radii=0.12, colors=[C_SOURCE], draw_order=35, labels=[""]))
+_T_SOURCE_RADII = Template(rr.Ellipses2D(centers=[(0.0, 0.0)], half_sizes=[(1.0, 1.0)], line_radii=0.015,
+                                         colors=[C_SOURCE], draw_order=35))
+_CLEAR_RECURSIVE = rr.Clear(recursive=True)
+
+
+@functools.cache
+def _event_template(level: str) -> Template:
+    """A ``/events`` row's TextLog at ``level`` (the text is converted per event)."""
+    return Template(rr.TextLog("", level=level))
+
+
+@functools.cache
+def _event_kind(kind: str) -> rr.AnyValues:
+    """The ``kind`` component of an event row."""
+    return rr.AnyValues(kind=kind)
 SNAPSHOT_EVERY = 5
 """A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
 _NO_CELLS = np.zeros((0, 2))
@@ -449,6 +468,13 @@ class RerunRecorder:
         s.log(self._p("potential"), t, static=True)
         if not FLEET_ROOT.fullmatch(self.root):  # a fleet's robots have no 3D surface
             s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
+        # what the images of this shape share (format, colour range, arrow origins), converted once
+        q = np.zeros(shape, np.uint8)
+        self._t_potential = Template(rr.DepthImage(q, meter=255.0 / self.u_max, colormap="viridis",
+                                                   depth_range=[0, 255], draw_order=-20))
+        self._t_gradient = Template(rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_origins))
+        self._t_surface = Template(rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
+                                                         vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
         return g
 
     def _set_u_max(self, f: FieldImage, pos: np.ndarray) -> None:
@@ -467,13 +493,12 @@ class RerunRecorder:
         g = self._geometry_for(f.u.shape, f.x0, f.y0, f.cell_m)
         s = self._stream
         q = np.rint(np.clip(f.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)
-        s.log(self._p("potential"), rr.DepthImage(q, meter=255.0 / self.u_max, colormap="viridis",
-                                                  depth_range=[0, 255], draw_order=-20))
-        s.log(self._p("gradient"), rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_vectors(f)))
+        s.log(self._p("potential"), self._t_potential.batches(buffer=q.tobytes()))
+        s.log(self._p("gradient"), self._t_gradient.batches(vectors=g.arrow_vectors(f)))
         self._zgrid = q
         if not FLEET_ROOT.fullmatch(self.root):
-            s.log(self._p("surface"), rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
-                                                            vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
+            s.log(self._p("surface"), self._t_surface.batches(vertex_positions=g.surface_vertices(q),
+                                                              vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
 
     def _surface_z(self, pos: np.ndarray) -> float:
         """Height of the last surface under ``pos`` (0 before the first field)."""
@@ -506,14 +531,12 @@ class RerunRecorder:
         self._at(step, time_s)
         s = self._stream
         if not sources:
-            s.log(self._p("sources"), rr.Clear(recursive=True))
+            s.log(self._p("sources"), _CLEAR_RECURSIVE)
             return
-        pos = [src.position for src in sources]
-        s.log(self._p("sources"), rr.Points2D(pos, radii=0.12, colors=[C_SOURCE], draw_order=35,
-                                              labels=[f"source {src.ident}" for src in sources]))
-        s.log(self._p("source_radius"), rr.Ellipses2D(
-            centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources],
-            line_radii=0.015, colors=[C_SOURCE], draw_order=35))
+        s.log(self._p("sources"), _T_SOURCES.batches(positions=[src.position for src in sources],
+                                                     labels=[f"source {src.ident}" for src in sources]))
+        s.log(self._p("source_radius"), _T_SOURCE_RADII.batches(
+            centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources]))
 
     def _log_viz(self, step: int, time_s: float, viz: Viz) -> None:
         """Log a controller's own drawings (``ControlTrace.viz``) under ``/controller/NAME``.
@@ -546,8 +569,8 @@ class RerunRecorder:
         self._at(event.step, time_s)
         x, y = event.position
         text = f"{event.kind} at ({x:.2f}, {y:.2f})" + (f": {event.detail}" if event.detail else "")
-        self._stream.log(self._p("events"), rr.TextLog(text, level=_EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO)),
-                         rr.AnyValues(kind=event.kind))
+        level = _EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO)
+        self._stream.log(self._p("events"), _event_template(level).batches(text=text), _event_kind(event.kind))
 
     def _log_final(self, result: dict[str, Any], final_events: Sequence[Event]) -> None:
         """The final events (and an interruption) and the final pose; see :meth:`end`."""
