@@ -237,13 +237,18 @@ class PotentialField:
             key = (grid.version, st)
             cached = getattr(self, "_rep_cache", None)
             if cached is None or cached[0] is not grid or cached[1] != key:  # a new map, or it changed
-                dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
+                # the nearest known cell of every cell (scipy's feature transform); distances only at the samples
+                ft = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_distances=False,
+                                                    return_indices=True)
                 ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
                 rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
-                rr, cc = np.nonzero(dist[np.ix_(ry, rx)] * c < reach)
+                iy, ix = ft[0][np.ix_(ry, rx)], ft[1][np.ix_(ry, rx)]
+                dy = (iy - ry[:, None]).astype(np.float64)
+                dx = (ix - rx[None, :]).astype(np.float64)
+                rr, cc = np.nonzero(np.sqrt(dy * dy + dx * dx) * c < reach)  # sqrt of exact integers: scipy's
                 fr, fc = ry[rr], rx[cc]  # crop-relative fine indices of the samples within reach
-                ox = (fc - ix[fr, fc]) * c
-                oy = (fr - iy[fr, fc]) * c
+                ox = (fc - ix[rr, cc]) * c
+                oy = (fr - iy[rr, cc]) * c
                 rep = (np.zeros_like(u), np.zeros_like(u), np.zeros_like(u))
                 self._add_radial(*rep, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0_m, p.rho_min_m)
                 self._rep_cache = cached = (grid, key, rep)
