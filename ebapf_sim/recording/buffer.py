@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from ebapf_sim.recording.style import FORCES, METRICS, entity_path, force_arrows
+from ebapf_sim.recording.style import FORCES, METRICS, FieldGeometry, entity_path, force_arrows
 from ebapf_sim.types import StepRecord
 
 BATCH_STEPS = 1000
@@ -19,20 +19,21 @@ footer index, which rerun holds in memory until the file is closed, small)."""
 _STRIP_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
 
 
-# the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics, z
+# the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics
 _STEP, _TIME, _POS = 0, 1, slice(2, 4)
 _FORCES = slice(4, 4 + 2 * len(FORCES))
 _METRICS = 4 + 2 * len(FORCES)
-_Z = _METRICS + len(METRICS)
-_NCOL = _Z + 1
+_NCOL = _METRICS + len(METRICS)
 
 
 class StepBuffer:
     """Preallocated per-step arrays, turned into ``send_columns`` batches.
 
     One step is one row of scalars (:attr:`rows`: step, time, position, the four forces, the
-    metrics, the surface height), the beams' end points and hit mask, and the cells it added:
-    three array writes per step (four when cells were added).
+    metrics), the beams' end points and hit mask, and the cells it added: three array writes per
+    step (four when cells were added). The robot's height on the potential surface
+    (``/field/surface/robot``) is computed per batch, from the surface each row was logged under
+    (:meth:`set_surface`).
     """
 
     def __init__(self, capacity: int, rays: int):
@@ -46,19 +47,25 @@ class StepBuffer:
         self.has_scan = np.zeros(capacity, bool)
         self.n = 0
         self.prev: np.ndarray | None = None  # the last position of the previous batch
+        # (first row, geometry, quantised potential) of each surface the rows were logged under
+        self.surfaces: list[tuple[int, FieldGeometry, np.ndarray]] = []
 
     @property
     def full(self) -> bool:
         return self.n >= self.cap
 
-    def append(self, rec: StepRecord, z: float, new_cells: np.ndarray) -> None:
+    def set_surface(self, geometry: FieldGeometry, q: np.ndarray) -> None:
+        """The potential surface (quantised image ``q``) under the rows appended from now on."""
+        self.surfaces.append((self.n, geometry, q))
+
+    def append(self, rec: StepRecord, new_cells: np.ndarray) -> None:
         """One step, with the centres of the occupied cells that became known at it."""
         k = self.n
         tr = rec.trace
         p, v, fa, fr, fs, ft = rec.position, rec.velocity, tr.f_att, tr.f_rep, tr.f_src, tr.f_total
         self.rows[k] = (rec.step, rec.time_s, p[0], p[1], fa[0], fa[1], fr[0], fr[1], fs[0], fs[1], ft[0], ft[1],
                         rec.distance_to_goal_m, math.hypot(v[0], v[1]), math.hypot(ft[0], ft[1]),
-                        rec.true_clearance_m, z)
+                        rec.true_clearance_m)
         scan = rec.scan
         self.ends[k] = scan.points
         self.hit[k] = scan.hit
@@ -76,7 +83,7 @@ class StepBuffer:
         self.occ[self.no:self.no + c] = cells
         self.no += c
 
-    def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float, z: float,
+    def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float,
                     new_cells: np.ndarray | None = None) -> None:
         """A row with only the pose, the distance to the goal and the cells seen there (the final state)."""
         if self.full:
@@ -84,7 +91,7 @@ class StepBuffer:
         k = self.n
         row = self.rows[k]
         row[:] = np.nan
-        row[_STEP], row[_TIME], row[_POS], row[_Z] = step, time_s, pos, z
+        row[_STEP], row[_TIME], row[_POS] = step, time_s, pos
         row[_METRICS] = dist
         self._add_cells(k, np.zeros((0, 2)) if new_cells is None else new_cells)
         self.has_scan[k] = False
@@ -99,6 +106,8 @@ class StepBuffer:
             self.prev = self.rows[self.n - 1, _POS].copy()
         self.n = 0
         self.no = 0
+        if self.surfaces:  # the next batch starts under the last surface
+            self.surfaces = [(0, *self.surfaces[-1][1:])]
 
     def batches(self, root: str) -> Iterator[tuple[str, list[rr.TimeColumn], Any]]:
         """``(entity, indexes, columns)`` for every per-step entity.
@@ -118,7 +127,7 @@ class StepBuffer:
         yield entity_path("robot", root), every, rr.Points2D.columns(positions=pos)
         prev = np.vstack([pos[:1] if self.prev is None else self.prev[None], pos[:-1]])
         yield entity_path("path", root), every, rr.LineStrips2D.columns(strips=_segments(prev, pos))
-        xyz = np.column_stack([pos, rows[:, _Z]])
+        xyz = np.column_stack([pos, self._heights(pos)])
         yield entity_path("surface_robot", root), every, rr.Points3D.columns(positions=xyz)
         yield entity_path(METRICS[0], root), every, rr.Scalars.columns(scalars=metrics[0].copy())
         occ_len = self.occ_len[:n].copy()
@@ -144,6 +153,15 @@ class StepBuffer:
         lens = hit.sum(axis=1).astype(np.int64)
         hits = self.ends[:m][hit]  # a copy: the hit end points, step by step in beam order
         yield entity_path("hits", root), idx, rr.Points2D.columns(positions=hits).partition(lens)
+
+
+    def _heights(self, pos: np.ndarray) -> np.ndarray:
+        """Height of the surface under each of the buffered positions (0 before the first surface)."""
+        z = np.zeros(pos.shape[0])
+        for k, (first, geometry, q) in enumerate(self.surfaces):
+            end = self.surfaces[k + 1][0] if k + 1 < len(self.surfaces) else pos.shape[0]
+            z[first:end] = geometry.heights_at(q, pos[first:end])
+        return z
 
 
 def _time_columns(steps: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:

@@ -182,7 +182,6 @@ class RerunRecorder:
         self.u_max = U_MAX_J if self._u_max_given is None else self._u_max_given
         self._grid = None
         self._geom: FieldGeometry | None = None
-        self._zgrid: np.ndarray | None = None  # the last potential image, quantised
         self._last_step = -1
         self._last_time = 0.0
         self._dt = None
@@ -315,7 +314,7 @@ class RerunRecorder:
         if rec.trace.viz is not None:
             self._log_viz(rec.step, rec.time_s, rec.trace.viz)
         assert self._buf is not None
-        self._buf.append(rec, self._surface_z(rec.position), self._known_cells(rec.grid, rec.step))
+        self._buf.append(rec, self._known_cells(rec.grid, rec.step))
         if self._buf.full:
             self._flush()
 
@@ -495,17 +494,10 @@ class RerunRecorder:
         q = np.rint(np.clip(f.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)
         s.log(self._p("potential"), self._t_potential.batches(buffer=q.tobytes()))
         s.log(self._p("gradient"), self._t_gradient.batches(vectors=g.arrow_vectors(f)))
-        self._zgrid = q
+        self._buf.set_surface(g, q)
         if not FLEET_ROOT.fullmatch(self.root):
             s.log(self._p("surface"), self._t_surface.batches(vertex_positions=g.surface_vertices(q),
                                                               vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
-
-    def _surface_z(self, pos: np.ndarray) -> float:
-        """Height of the last surface under ``pos`` (0 before the first field)."""
-        g, q = self._geom, self._zgrid
-        if g is None or q is None:
-            return 0.0
-        return g.height_at(q, float(pos[0]), float(pos[1]))
 
     def _known_cells(self, grid: Any, step: int) -> np.ndarray:
         """What ``/map/occupancy`` gets at ``step``: the cells that became known (a hits-only map), or for
@@ -584,7 +576,7 @@ class RerunRecorder:
         final = next((e for e in fresh if e.kind in _TERMINAL_KINDS and e.step == self._last_step + 1), None)
         if final is not None:
             self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
-                                  math.dist(final.position, self._goal), self._surface_z(final.position),
+                                  math.dist(final.position, self._goal),
                                   None if self._grid is None
                                   else self._known_cells(self._grid, final.step + SNAPSHOT_EVERY))
 

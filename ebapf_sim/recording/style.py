@@ -146,12 +146,12 @@ class FieldGeometry:
         z = q[self.surface_rows].reshape(-1, 1).astype(np.float32) * np.float32(self.z_per_level)
         return np.hstack([self.surface_xy, z])
 
-    def height_at(self, q: np.ndarray, x: float, y: float) -> float:
-        """Surface height of the cell holding ``(x, y)``."""
+    def heights_at(self, q: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Surface heights of the cells holding the points ``xy`` (``(n, 2)``; outside: the nearest edge cell)."""
         ny, nx = self.shape
-        ix = min(max(int((x - self.x0) / self.cell), 0), nx - 1)
-        iy = min(max(int((y - self.y0) / self.cell), 0), ny - 1)
-        return float(q[iy, ix]) * self.z_per_level
+        ix = np.clip(((xy[:, 0] - self.x0) / self.cell).astype(np.int64), 0, nx - 1)  # truncation, as int()
+        iy = np.clip(((xy[:, 1] - self.y0) / self.cell).astype(np.int64), 0, ny - 1)
+        return q[iy, ix].astype(np.float64) * self.z_per_level
 
 
 def _cell_centres(iy: np.ndarray, ix: np.ndarray, x0: float, y0: float, cell: float) -> np.ndarray:
