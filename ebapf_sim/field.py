@@ -242,7 +242,9 @@ class PotentialField:
                                                     return_indices=True)
                 ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
                 rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
-                iy, ix = ft[0][np.ix_(ry, rx)], ft[1][np.ix_(ry, rx)]
+                # the samples are every st-th cell: a strided view, not a gather
+                sub = (slice(ry[0], None, st), slice(rx[0], None, st)) if ry.size and rx.size else np.ix_(ry, rx)
+                iy, ix = ft[0][sub], ft[1][sub]
                 dy = (iy - ry[:, None]).astype(np.float64)
                 dx = (ix - rx[None, :]).astype(np.float64)
                 rr, cc = np.nonzero(np.sqrt(dy * dy + dx * dx) * c < reach)  # sqrt of exact integers: scipy's
