@@ -277,14 +277,18 @@ class PotentialField:
 
     def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                     ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
-        """Add a Khatib term around points at offsets ``(ox, oy)`` from the cells ``(rows, cols)``."""
+        """Add a Khatib term around points at offsets ``(ox, oy)`` from the distinct cells ``(rows, cols)``.
+
+        ``u``, ``fx`` and ``fy`` are this module's own C-contiguous images (updated through flat views).
+        """
         dist = np.hypot(ox, oy)
         ur, du = khatib_array(dist - self.radius, k, rho0, rho_c)
         with np.errstate(invalid="ignore", divide="ignore"):
             g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
-        u[rows, cols] += ur
-        fx[rows, cols] += g * ox
-        fy[rows, cols] += g * oy
+        at = rows * u.shape[1] + cols  # the cells as flat indices (distinct): one gather-add per image
+        u.reshape(-1)[at] += ur
+        fx.reshape(-1)[at] += g * ox
+        fy.reshape(-1)[at] += g * oy
 
     def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray, rows_f: np.ndarray,
                           cols_f: np.ndarray) -> tuple[np.ndarray, ...]:

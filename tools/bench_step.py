@@ -9,14 +9,17 @@ controller) with the field at the robot timed by a subclass of the controller (c
 controller minus the field).
 ``full_field_us`` is one recomputation of the whole field image (display only, never per step).
 
-    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--rays N]
+    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--record-only] [--rays N]
     python tools/bench_step.py --world FILE.toml [--controllers apf,ebapf,ebapf_plus] [--steps N]
 
 ``--world`` measures the given world instead (mean / median / p99 step per controller, and the
 breakdown), e.g. an imported real map.
 
 With ``--record`` it also runs the 20 m episode recorded to a temporary .rrd and reports
-``record_ratio`` = recorded / unrecorded wall time of the same episode.
+``record_ratio`` = recorded / unrecorded wall time of the same episode (each recorded run right after
+an unrecorded one; the median of ``--repeats`` pairs) and ``record_us_per_step``, what the recording adds
+to a step (the difference of the two wall times over the steps, median). ``--record-only`` measures
+just these (and the file's size), not the step figures.
 
 With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
 importing numba, importing the package's step modules, the compiled kernels' first call when they
@@ -155,6 +158,24 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
     return statistics.median(times) * 1e6
 
 
+def record_cost(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
+    """Recorded / unrecorded wall time of the same episode (whole call, file finalised), in pairs run in turn."""
+    from ebapf_sim.recording import RerunRecorder
+
+    ratios, extra, sizes = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeats):
+            plain = run_timed(world, steps)[1]
+            path = Path(tmp) / f"bench{k}.rrd"
+            rec, res = run_timed(world, steps, recorder=RerunRecorder(path))[1:]
+            ratios.append(rec / plain)
+            extra.append((rec - plain) / max(res.steps, 1) * 1e6)
+            sizes.append(path.stat().st_size)
+    return {"record_ratio": round(statistics.median(ratios), 3),
+            "record_us_per_step": round(statistics.median(extra), 1),
+            "record_mb": round(statistics.median(sizes) / 1e6, 2)}
+
+
 _FIRST_RUN = """
 import json, time
 t0 = time.perf_counter()
@@ -204,6 +225,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000, help="control steps per episode")
     ap.add_argument("--repeats", type=int, default=3, help="episodes per figure (median)")
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
+    ap.add_argument("--record-only", action="store_true", help="measure only the recording's cost")
     ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
     ap.add_argument("--first-run", action="store_true", help="also measure import, compile and cache-load costs")
     ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
@@ -214,8 +236,14 @@ def main() -> None:
         return
 
     small = clutter_world(20.0, 50, rays=args.rays)
-    big = clutter_world(100.0, 1250, rays=args.rays)
     run_timed(small, 200)  # warm-up (imports, caches)
+    if args.record_only:
+        out = {"steps": args.steps, "rays": args.rays, **record_cost(small, args.steps, args.repeats)}
+        print(json.dumps(out) if args.json else
+              f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f} "
+              f"(+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB")
+        return
+    big = clutter_world(100.0, 1250, rays=args.rays)
     small_runs = [run_timed(small, args.steps) for _ in range(args.repeats)]
     big_runs = [run_timed(big, args.steps) for _ in range(args.repeats)]
     step_us = statistics.median(r[0] for r in small_runs)
@@ -238,18 +266,7 @@ def main() -> None:
                       "episode_steps": big_runs[0][2].steps},
     }
     if args.record:
-        from ebapf_sim.recording import RerunRecorder
-
-        ratios, sizes = [], []
-        with tempfile.TemporaryDirectory() as tmp:
-            for k in range(args.repeats):
-                plain = run_timed(small, args.steps)[1]
-                path = Path(tmp) / f"bench{k}.rrd"
-                rec = run_timed(small, args.steps, recorder=RerunRecorder(path))[1]
-                ratios.append(rec / plain)
-                sizes.append(path.stat().st_size)
-        out["record_ratio"] = round(statistics.median(ratios), 3)
-        out["record_mb"] = round(statistics.median(sizes) / 1e6, 2)
+        out.update(record_cost(small, args.steps, args.repeats))
     if args.first_run:
         out["first_run"] = first_run(args.repeats)
     if args.json:
