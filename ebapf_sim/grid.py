@@ -25,8 +25,7 @@ from ebapf_sim.sensors import Scan
 CARVE_MARGIN_CELLS = 1.0
 """A beam clears cells only up to this many cells short of its end (the wall it hit keeps its cells)."""
 
-CARVE_STEP_CELLS = 0.25
-"""Beams are sampled every this many cells when carving (a cell clipped by less is kept)."""
+_NO_CENTERS = np.empty((0, 2))
 
 
 class OccupancyGrid:
@@ -51,10 +50,11 @@ class OccupancyGrid:
         self.bbox: tuple[int, int, int, int] | None = None  # (iy0, iy1, ix0, ix1) of occupied cells, exclusive ends
         self.forget = bool(forget)
         self.removed = 0  # cells cleared by the last integrate()
-        self.removed_centers = np.empty((0, 2))
+        self.removed_centers = _NO_CENTERS
         # forgetting grid: flat cell -> its row in _pts (-1: free), so that a cleared cell leaves _pts
         self._slot = np.full(self.nx * self.ny, -1, dtype=np.int64) if self.forget else None
         self._cell_of_slot = np.empty(256, dtype=np.int64) if self.forget else None
+        self._removed = np.empty(256, dtype=np.int64)  # scratch: flat indices of the cells a scan clears
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -105,48 +105,25 @@ class OccupancyGrid:
         return added
 
     def _carve(self, scan: Scan) -> None:
-        """Clear the known cells each beam crossed short of its end (swap-removing them from ``_pts``)."""
+        """Clear the known cells each beam enters short of its end (an exact grid traversal, compiled:
+        :func:`_carve_cells`), swap-removing them from ``_pts``."""
         self.removed = 0
         if self.n_occupied == 0:
-            self.removed_centers = np.empty((0, 2))
+            self.removed_centers = _NO_CENTERS
             return
         reach = scan.ranges - CARVE_MARGIN_CELLS * self.cell_m
-        step = CARVE_STEP_CELLS * self.cell_m
-        n = int(max(0.0, float(reach.max())) // step) + 1
-        s = np.arange(n) * step
-        keep = s[None, :] <= reach[:, None]
-        if not keep.any():
-            self.removed_centers = np.empty((0, 2))
+        dirs = np.column_stack([np.cos(scan.angles), np.sin(scan.angles)])
+        if self._removed.shape[0] < self.n_occupied:
+            self._removed = np.empty(max(2 * self._removed.shape[0], self.n_occupied), dtype=np.int64)
+        self.n_occupied, k = _carve_cells(self._flat, self.nx, self.ny, self.x0, self.y0, self.cell_m,
+                                          float(scan.origin[0]), float(scan.origin[1]), dirs, reach, self._slot,
+                                          self._cell_of_slot, self._pts, self.n_occupied, self._removed)
+        if k == 0:
+            self.removed_centers = _NO_CENTERS
             return
-        dirs = scan.points - scan.origin
-        with np.errstate(invalid="ignore", divide="ignore"):
-            unit = dirs / np.maximum(scan.ranges, 1e-12)[:, None]
-        inv = 1.0 / self.cell_m
-        ox, oy = (scan.origin[0] - self.x0) * inv, (scan.origin[1] - self.y0) * inv
-        ix = (ox + unit[:, :1] * (s * inv))[keep].astype(np.intp)
-        iy = (oy + unit[:, 1:] * (s * inv))[keep].astype(np.intp)
-        inside = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
-        flat = iy[inside] * self.nx + ix[inside]
-        flat = flat[self._flat[flat]]
-        if flat.shape[0] == 0:
-            self.removed_centers = np.empty((0, 2))
-            return
-        flat = np.unique(flat)
-        self._flat[flat] = False
-        riy, rix = np.divmod(flat, self.nx)
+        riy, rix = np.divmod(self._removed[:k], self.nx)
         self.removed_centers = self.center(rix, riy)
-        slot, cell_of = self._slot, self._cell_of_slot
-        for cell in flat.tolist():  # swap-remove: the last row moves into the freed one
-            row = int(slot[cell])
-            last = self.n_occupied - 1
-            if row != last:
-                moved = int(cell_of[last])
-                self._pts[row] = self._pts[last]
-                cell_of[row] = moved
-                slot[moved] = row
-            slot[cell] = -1
-            self.n_occupied = last
-        self.removed = int(flat.shape[0])
+        self.removed = int(k)
         self.version += 1
 
     def _track(self, flat: np.ndarray) -> None:
@@ -295,3 +272,59 @@ def _nearest_in(occ: np.ndarray, x: float, y: float, radius_m: float, x0: float,
                     bx = cx
                     by = cy
     return best, bx, by
+
+
+@njit
+def _carve_cells(flat: np.ndarray, nx: int, ny: int, x0: float, y0: float, cell: float, ox: float, oy: float,
+                 dirs: np.ndarray, reach: np.ndarray, slot: np.ndarray, cell_of: np.ndarray, pts: np.ndarray,
+                 n_occupied: int, removed: np.ndarray) -> tuple[int, int]:
+    """Clear every known cell a beam ``(ox, oy) + t * dirs[b]`` enters at ``t < reach[b]`` (the exact cell
+    sequence of the segment: Amanatides & Woo's traversal), swap-removing each from ``pts``/``cell_of``
+    (the last row moves into the freed one) and writing its flat index to ``removed``.
+
+    Returns ``(n_occupied, cleared)``.
+    """
+    inv = 1.0 / cell
+    gx = (ox - x0) * inv
+    gy = (oy - y0) * inv
+    cleared = 0
+    for b in range(dirs.shape[0]):
+        length = reach[b] * inv  # in cells
+        if not length > 0.0:
+            continue
+        dx = dirs[b, 0]
+        dy = dirs[b, 1]
+        ix = int(math.floor(gx))
+        iy = int(math.floor(gy))
+        sx = 1 if dx > 0.0 else -1
+        sy = 1 if dy > 0.0 else -1
+        tx = ((ix + (1 if dx > 0.0 else 0)) - gx) / dx if dx != 0.0 else math.inf  # t of the next x line
+        ty = ((iy + (1 if dy > 0.0 else 0)) - gy) / dy if dy != 0.0 else math.inf
+        ddx = abs(1.0 / dx) if dx != 0.0 else math.inf
+        ddy = abs(1.0 / dy) if dy != 0.0 else math.inf
+        t = 0.0
+        while t < length and 0 <= ix < nx and 0 <= iy < ny:  # a beam that leaves the grid never comes back
+            c = iy * nx + ix
+            if flat[c]:
+                flat[c] = False
+                row = slot[c]
+                last = n_occupied - 1
+                if row != last:
+                    moved = cell_of[last]
+                    pts[row, 0] = pts[last, 0]
+                    pts[row, 1] = pts[last, 1]
+                    cell_of[row] = moved
+                    slot[moved] = row
+                slot[c] = -1
+                n_occupied = last
+                removed[cleared] = c
+                cleared += 1
+            if tx < ty:
+                t = tx
+                tx += ddx
+                ix += sx
+            else:
+                t = ty
+                ty += ddy
+                iy += sy
+    return n_occupied, cleared

@@ -331,3 +331,44 @@ def test_the_gym_env_draws_the_movers_and_refuses_a_fleet(world_of):
     env.close()
     with pytest.raises(ParamError, match="drives one robot"):
         gym.make("ebapf_sim/Nav-v0", world=world_of("robots_swap"))
+
+
+def _segment_meets_box(o, e, lo, hi):
+    """Whether the segment o -> e meets the open box (lo, hi) (Liang-Barsky clipping)."""
+    t0, t1 = 0.0, 1.0
+    d = e - o
+    for k in range(2):
+        if d[k] == 0.0:
+            if not lo[k] < o[k] < hi[k]:
+                return False
+            continue
+        a, b = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    return t0 < t1
+
+
+def test_carving_clears_exactly_the_known_cells_a_beam_crosses():
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        g = OccupancyGrid((0.0, 0.0, 8.0, 8.0), 0.1, forget=True)
+        g.mark_points(rng.uniform(0.0, 8.0, (1500, 2)))
+        before = {int(c) for c in np.flatnonzero(g._flat)}
+        origin = rng.uniform(2.0, 6.0, 2)
+        ang = rng.uniform(-math.pi, math.pi, 12)
+        reach = rng.uniform(0.3, 2.5, 12)
+        ends = origin + np.column_stack([np.cos(ang), np.sin(ang)]) * (reach + CARVE_MARGIN_CELLS * 0.1)[:, None]
+        g._carve(_scan(origin, ends, np.zeros(12, bool)))
+        cleared = before - {int(c) for c in np.flatnonzero(g._flat)}
+        want = set()
+        for c in before:
+            iy, ix = divmod(c, g.nx)
+            lo, hi = np.array([ix, iy]) * 0.1, np.array([ix + 1, iy + 1]) * 0.1
+            if any(_segment_meets_box(origin, origin + r * np.array([math.cos(a), math.sin(a)]), lo, hi)
+                   for a, r in zip(ang, reach, strict=True)):
+                want.add(c)
+        assert cleared == want, trial
+        # the bookkeeping still holds: every known cell has its row, and the rows hold their centres
+        rows = g._cell_of_slot[: g.n_occupied]
+        assert set(rows.tolist()) == {int(c) for c in np.flatnonzero(g._flat)}
+        iy, ix = np.divmod(rows, g.nx)
+        np.testing.assert_allclose(g.occupied_centers, g.center(ix, iy))
