@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy import ndimage
 
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.types import FieldImage, VirtualSource
@@ -237,6 +236,8 @@ class PotentialField:
             key = (grid.version, st)
             cached = getattr(self, "_rep_cache", None)
             if cached is None or cached[0] is not grid or cached[1] != key:  # a new map, or it changed
+                from scipy import ndimage  # display only: imported when an image is first drawn
+
                 dist, (iy, ix) = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_indices=True)
                 ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
                 rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0

@@ -11,7 +11,6 @@ size and seed always give the same map.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 KINDS = ("room", "maze", "random", "warehouse", "streets", "cave")
 
@@ -34,6 +33,7 @@ def to_movingai(blocked: np.ndarray) -> str:
 
 
 def _keep_largest_free(blocked: np.ndarray) -> np.ndarray:
+    from scipy import ndimage  # imported on first use (start-up time)
     labels, n = ndimage.label(~blocked)  # 4-connected free regions
     if n <= 1:
         return blocked
@@ -144,6 +144,7 @@ def _streets(rng: np.random.Generator, size: int) -> np.ndarray:
 
 def _cave(rng: np.random.Generator, size: int) -> np.ndarray:
     """Cellular-automaton caves (45 % fill, five smoothing passes of the 4-5 rule)."""
+    from scipy import ndimage  # imported on first use (start-up time)
     m = rng.random((size, size)) < 0.45
     kernel = np.ones((3, 3), dtype=int)
     for _ in range(5):

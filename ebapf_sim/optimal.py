@@ -52,7 +52,6 @@ from functools import lru_cache
 
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 from shapely.geometry import box
 from shapely.geometry.polygon import orient
 
@@ -283,7 +282,12 @@ class _TangentIndex:
         degenerate = (np.hypot(*u.T) == 0) | (np.hypot(*v.T) == 0) | (np.hypot(*bis.T) < 1e-9)
         self.is_wild = degenerate | (half + _SLACK_RAD >= math.pi / 4) | (len(nodes) <= _INDEX_MIN_NODES)
         self.wild = np.flatnonzero(self.is_wild)
-        self.tree = cKDTree(nodes)
+        if self.is_wild.all():  # a small graph: no query needs the tree (nor scipy.spatial's import time)
+            self.tree = None
+        else:
+            from scipy.spatial import cKDTree
+
+            self.tree = cKDTree(nodes)
         self.near_m = math.sqrt(-graph.tol) / math.sin(_SLACK_RAD) * (1 + 1e-9) + 1e-12
 
         width = math.pi / _BINS

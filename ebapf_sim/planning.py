@@ -23,9 +23,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 BLOCKED_COST = 1.0e4
 """Cost per metre of a cell the robot does not fit in (a path crosses one only if every other way
@@ -132,6 +129,9 @@ def window_distances(cost: np.ndarray, h: float, sources: np.ndarray, source_val
     flat = cost.ravel()
     data = 0.5 * (flat[a] + flat[b]) * length * h
     k = sources.shape[0]
+    from scipy.sparse import csr_matrix  # imported on first use: a run of another controller never pays for it
+    from scipy.sparse.csgraph import dijkstra
+
     graph = csr_matrix((np.concatenate([data, source_values + _EPS]),
                         np.concatenate([indices, sources.astype(np.int32)]),
                         np.concatenate([indptr, [indptr[-1] + k]])), shape=(n + 1, n + 1))
@@ -161,6 +161,8 @@ def clearance_map(occ: np.ndarray, map_cell: float, plan: PlanGrid, j0: int, j1:
     sub = occ[my0:my1, mx0:mx1]
     if not sub.any():
         return np.full((j1 - j0, i1 - i0), math.inf)
+    from scipy import ndimage
+
     dist, (iy, ix) = ndimage.distance_transform_edt(~sub, return_indices=True)
     ci = np.clip(((xs - map_x0) / map_cell).astype(np.intp) - mx0, 0, sub.shape[1] - 1)
     cj = np.clip(((ys - map_y0) / map_cell).astype(np.intp) - my0, 0, sub.shape[0] - 1)

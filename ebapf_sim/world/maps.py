@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from scipy import ndimage
 from shapely.geometry.polygon import orient
 
 from ebapf_sim.world.loader import load_world, world_from_dict
@@ -144,6 +143,7 @@ def import_map(path: str | os.PathLike, *, start: tuple[float, float] | None = N
         WorldError: a malformed map or scenario file, a bad option, a start or goal outside the map, in
             a wall, too close to one, or not connected to each other; no room for the robot or the pairs.
     """
+    from scipy import ndimage  # imported on first use (start-up time)
     source = os.fspath(path)
     placement = _placement_mode(source, start, goal, scen, index, pairs)
     _check_int(source, "seed", seed, minimum=0)
@@ -345,6 +345,7 @@ def _centre_clearance(grid: GridMap) -> np.ndarray:
     multiples of half a cell, so one Euclidean distance transform over the half-cell lattice of points,
     those on or in a blocked cell or on the border being the zeros, is exact at the centres.
     """
+    from scipy import ndimage  # imported on first use (start-up time)
     rows, cols = grid.blocked.shape
     wall = np.zeros((2 * rows + 1, 2 * cols + 1), dtype=bool)
     for da in range(3):
@@ -368,6 +369,7 @@ def _largest_piece(source: str, grid: GridMap, radius: float) -> np.ndarray:
     optimal-path reference inflates it, fits: a piece of the robot's configuration space in which any
     two centres are joined by axis-aligned steps that keep that clearance (the distance to a cell or
     to the border is monotone along such a step), so the reference finds a path between them."""
+    from scipy import ndimage  # imported on first use (start-up time)
     fits = _centre_clearance(grid) > _inflated(radius) * (1.0 + 1e-9)
     pieces, n = ndimage.label(fits)
     if n == 0:
