@@ -25,7 +25,6 @@ import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.grid import OccupancyGrid
-from ebapf_sim.moving import moving_shapes
 from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
 from ebapf_sim.physics import CONTACT_KINDS, Simulation
 from ebapf_sim.sensors import RangeSensor, Scan
@@ -51,6 +50,7 @@ RESULT_FIELDS = ("world", "controller", "seed", "robot", "reached_goal", "outcom
                  "wall_time_s")
 
 PHASES = ("sensing", "mapping", "control", "physics", "record")
+_NO_POINTS = np.empty((0, 2))
 
 
 @dataclass(slots=True, kw_only=True)
@@ -255,6 +255,7 @@ class Episode:
         children = np.random.SeedSequence(self.seed).spawn(2 * len(self.agents))
         self.sim = Simulation(self.world, dt=sp.dt_s, substeps=sp.substeps)
         self._dynamic = self.world.dynamic
+        self._radii = np.array([a.spec.robot.radius_m for a in self.agents])
         forget = sp.forgets(self.world)
         self._turns_with_motion = self.world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed
         for agent in self.agents:
@@ -464,7 +465,8 @@ class Episode:
         robots = (np.array([self.sim.robot_position(a.index) for a in self.agents]) if len(self.agents) > 1
                   else None)
         for agent in self.agents if agents is None else agents:
-            self._observe(agent, self.sim.robot_position(agent.index), movers, robots)
+            pos = self.sim.robot_position(agent.index) if robots is None else robots[agent.index]
+            self._observe(agent, pos, movers, robots)
 
     def _observe(self, agent: _Agent, pos: np.ndarray, movers: np.ndarray | None,
                  robots: np.ndarray | None) -> None:
@@ -494,8 +496,8 @@ class Episode:
         speed = math.hypot(vel[0], vel[1])
         if self._turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
             agent.heading = math.atan2(vel[1], vel[0])
-        moving = (moving_shapes(self.world, movers if movers is not None else np.empty((0, 2)),
-                                robots if robots is not None else pos[None, :], k) if self._dynamic else None)
+        moving = (self.sim.track.shapes(movers if movers is not None else _NO_POINTS, robots, self._radii, k)
+                  if self._dynamic else None)
         scan = self._sense(agent, pos, moving)
         new_cells = self._map(agent, scan)
         agent.obs = Observation(step=step, time_s=step * self.sim_params.dt_s, position=pos, velocity=vel, scan=scan,

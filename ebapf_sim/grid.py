@@ -25,7 +25,6 @@ from ebapf_sim.sensors import Scan
 CARVE_MARGIN_CELLS = 1.0
 """A beam clears cells only up to this many cells short of its end (the wall it hit keeps its cells)."""
 
-_NO_CENTERS = np.empty((0, 2))
 
 
 class OccupancyGrid:
@@ -50,7 +49,6 @@ class OccupancyGrid:
         self.bbox: tuple[int, int, int, int] | None = None  # (iy0, iy1, ix0, ix1) of occupied cells, exclusive ends
         self.forget = bool(forget)
         self.removed = 0  # cells cleared by the last integrate()
-        self.removed_centers = _NO_CENTERS
         # forgetting grid: flat cell -> its row in _pts (-1: free), so that a cleared cell leaves _pts
         self._slot = np.full(self.nx * self.ny, -1, dtype=np.int64) if self.forget else None
         self._cell_of_slot = np.empty(256, dtype=np.int64) if self.forget else None
@@ -59,6 +57,12 @@ class OccupancyGrid:
     @property
     def shape(self) -> tuple[int, int]:
         return self.ny, self.nx
+
+    @property
+    def removed_centers(self) -> np.ndarray:
+        """Centres of the cells the last :meth:`integrate` cleared (a forgetting grid)."""
+        riy, rix = np.divmod(self._removed[: self.removed], self.nx)
+        return self.center(rix, riy).reshape(-1, 2)
 
     @property
     def occupied_centers(self) -> np.ndarray:
@@ -109,7 +113,6 @@ class OccupancyGrid:
         :func:`_carve_cells`), swap-removing them from ``_pts``."""
         self.removed = 0
         if self.n_occupied == 0:
-            self.removed_centers = _NO_CENTERS
             return
         reach = scan.ranges - CARVE_MARGIN_CELLS * self.cell_m
         dirs = np.column_stack([np.cos(scan.angles), np.sin(scan.angles)])
@@ -118,13 +121,9 @@ class OccupancyGrid:
         self.n_occupied, k = _carve_cells(self._flat, self.nx, self.ny, self.x0, self.y0, self.cell_m,
                                           float(scan.origin[0]), float(scan.origin[1]), dirs, reach, self._slot,
                                           self._cell_of_slot, self._pts, self.n_occupied, self._removed)
-        if k == 0:
-            self.removed_centers = _NO_CENTERS
-            return
-        riy, rix = np.divmod(self._removed[:k], self.nx)
-        self.removed_centers = self.center(rix, riy)
         self.removed = int(k)
-        self.version += 1
+        if k:
+            self.version += 1
 
     def _track(self, flat: np.ndarray) -> None:
         """Record the rows the new cells ``flat`` will take in ``_pts``."""

@@ -22,6 +22,7 @@ import math
 import numpy as np
 import pymunk
 
+from ebapf_sim.moving import MoverTrack
 from ebapf_sim.world import WorldSpec
 
 ROBOT_CATEGORY = 0b01
@@ -55,9 +56,11 @@ class Simulation:
         self.time_s = 0.0
         self.steps = 0  # control steps taken: the clock is steps * dt (no drift from summing dt)
         self._mover_bodies: list[pymunk.Body] = []
-        for mover in world.movers:
+        self.track = MoverTrack(world)
+        self._mover_pos = self.track.positions(0.0)
+        for mover, at in zip(world.movers, self._mover_pos, strict=True):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            body.position = mover.position(0.0)
+            body.position = (float(at[0]), float(at[1]))
             if mover.kind == "circle":
                 parts = [pymunk.Circle(body, mover.radius_m)]
                 parts[0].collision_type = _MOVER_TYPE
@@ -164,7 +167,7 @@ class Simulation:
 
     def mover_positions(self) -> np.ndarray:
         """``(M, 2)`` reference points of the movers now (exactly their path positions at :attr:`time_s`)."""
-        return np.array([[b.position.x, b.position.y] for b in self._mover_bodies]).reshape(-1, 2)
+        return self._mover_pos.copy()
 
     def step(self, force: np.ndarray) -> None:
         """Advance one control period with ``force`` (N, world frame): ``(2,)`` for robot 0 alone, or
@@ -177,12 +180,11 @@ class Simulation:
         for k in range(forces.shape[0]):
             clipped.append(clip_force(float(forces[k, 0]), float(forces[k, 1]), self._max_f[k]))
         t_next = (self.steps + 1) * self.dt
-        targets = []
-        for mover, body in zip(self.world.movers, self._mover_bodies, strict=True):
-            target = mover.position(t_next)
-            p = body.position
-            body.velocity = ((target[0] - p.x) / self.dt, (target[1] - p.y) / self.dt)
-            targets.append(target)
+        targets = self.track.positions(t_next)
+        if self._mover_bodies:
+            vel = ((targets - self._mover_pos) / self.dt).tolist()
+            for body, v in zip(self._mover_bodies, vel, strict=True):
+                body.velocity = (v[0], v[1])
         space, h = self.space, self.h
         if len(clipped) == 1 and len(self.bodies) == 1:
             body, vmax = self.body, self._vmax[0]
@@ -203,8 +205,9 @@ class Simulation:
                     v = body.velocity
                     if v.x * v.x + v.y * v.y > vmax * vmax:
                         body.velocity = v * (vmax / v.length)
-        for body, target in zip(self._mover_bodies, targets, strict=True):
-            body.position = target
+        for body, target in zip(self._mover_bodies, targets.tolist(), strict=True):
+            body.position = (target[0], target[1])
+        self._mover_pos = targets
         self.time_s = t_next
         self.steps += 1
 

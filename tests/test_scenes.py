@@ -372,3 +372,15 @@ def test_carving_clears_exactly_the_known_cells_a_beam_crosses():
         assert set(rows.tolist()) == {int(c) for c in np.flatnonzero(g._flat)}
         iy, ix = np.divmod(rows, g.nx)
         np.testing.assert_allclose(g.occupied_centers, g.center(ix, iy))
+
+
+def test_the_compiled_mover_track_is_the_spec_bit_for_bit():
+    from ebapf_sim.moving import MoverTrack
+
+    loop3 = {"circle": {"center": [3.0, 3.0], "radius": 0.2}, "path": [[3, 3], [3, 3.5], [4, 3.5]], "speed": 0.3,
+             "mode": "loop", "start_offset_m": 7.3}
+    w = scene(movers=[CIRCLE_MOVER, SQUARE_MOVER, loop3])
+    track = MoverTrack(w)
+    for n in range(0, 20000, 7):
+        t = n * DT
+        assert np.array_equal(track.positions(t), np.array([m.position(t) for m in w.movers])), n

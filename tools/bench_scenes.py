@@ -72,6 +72,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    measure(scene(5, 4), 50)  # warm-up: imports, the compiled kernels' first calls
     rows = []
     for nm in (int(v) for v in args.movers.split(",")):
         for nr in (int(v) for v in args.robots.split(",")):
