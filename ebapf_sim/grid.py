@@ -114,12 +114,11 @@ class OccupancyGrid:
         self.removed = 0
         if self.n_occupied == 0:
             return
-        reach = scan.ranges - CARVE_MARGIN_CELLS * self.cell_m
-        dirs = np.column_stack([np.cos(scan.angles), np.sin(scan.angles)])
         if self._removed.shape[0] < self.n_occupied:
             self._removed = np.empty(max(2 * self._removed.shape[0], self.n_occupied), dtype=np.int64)
         self.n_occupied, k = _carve_cells(self._flat, self.nx, self.ny, self.x0, self.y0, self.cell_m,
-                                          float(scan.origin[0]), float(scan.origin[1]), dirs, reach, self._slot,
+                                          float(scan.origin[0]), float(scan.origin[1]), scan.angles, scan.ranges,
+                                          CARVE_MARGIN_CELLS * self.cell_m, self._slot,
                                           self._cell_of_slot, self._pts, self.n_occupied, self._removed)
         self.removed = int(k)
         if k:
@@ -275,9 +274,10 @@ def _nearest_in(occ: np.ndarray, x: float, y: float, radius_m: float, x0: float,
 
 @njit
 def _carve_cells(flat: np.ndarray, nx: int, ny: int, x0: float, y0: float, cell: float, ox: float, oy: float,
-                 dirs: np.ndarray, reach: np.ndarray, slot: np.ndarray, cell_of: np.ndarray, pts: np.ndarray,
-                 n_occupied: int, removed: np.ndarray) -> tuple[int, int]:
-    """Clear every known cell a beam ``(ox, oy) + t * dirs[b]`` enters at ``t < reach[b]`` (the exact cell
+                 angles: np.ndarray, ranges: np.ndarray, margin: float, slot: np.ndarray, cell_of: np.ndarray,
+                 pts: np.ndarray, n_occupied: int, removed: np.ndarray) -> tuple[int, int]:
+    """Clear every known cell a beam ``(ox, oy) + t * (cos, sin)(angles[b])`` enters at
+    ``t < ranges[b] - margin`` (the exact cell
     sequence of the segment: Amanatides & Woo's traversal), swap-removing each from ``pts``/``cell_of``
     (the last row moves into the freed one) and writing its flat index to ``removed``.
 
@@ -287,12 +287,12 @@ def _carve_cells(flat: np.ndarray, nx: int, ny: int, x0: float, y0: float, cell:
     gx = (ox - x0) * inv
     gy = (oy - y0) * inv
     cleared = 0
-    for b in range(dirs.shape[0]):
-        length = reach[b] * inv  # in cells
+    for b in range(angles.shape[0]):
+        length = (ranges[b] - margin) * inv  # in cells
         if not length > 0.0:
             continue
-        dx = dirs[b, 0]
-        dy = dirs[b, 1]
+        dx = math.cos(angles[b])
+        dy = math.sin(angles[b])
         ix = int(math.floor(gx))
         iy = int(math.floor(gy))
         sx = 1 if dx > 0.0 else -1
