@@ -186,25 +186,15 @@ class Simulation:
             for body, v in zip(self._mover_bodies, vel, strict=True):
                 body.velocity = (v[0], v[1])
         space, h = self.space, self.h
-        if len(clipped) == 1 and len(self.bodies) == 1:
-            body, vmax = self.body, self._vmax[0]
-            fx, fy = clipped[0]
-            for _ in range(self.substeps):
-                body.force = (fx, fy)
-                space.step(h)
+        pairs = list(zip(self.bodies, clipped, self._vmax, strict=True))
+        for _ in range(self.substeps):
+            for body, f, _vm in pairs:
+                body.force = f
+            space.step(h)
+            for body, _f, vmax in pairs:
                 v = body.velocity
                 if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
                     body.velocity = v * (vmax / v.length)
-        else:
-            pairs = list(zip(self.bodies, clipped, self._vmax, strict=True))
-            for _ in range(self.substeps):
-                for body, f, _vm in pairs:
-                    body.force = f
-                space.step(h)
-                for body, _f, vmax in pairs:
-                    v = body.velocity
-                    if v.x * v.x + v.y * v.y > vmax * vmax:
-                        body.velocity = v * (vmax / v.length)
         for body, target in zip(self._mover_bodies, targets.tolist(), strict=True):
             body.position = (target[0], target[1])
         self._mover_pos = targets
