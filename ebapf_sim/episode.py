@@ -26,7 +26,7 @@ import numpy as np
 from ebapf_sim.controllers import ParamError, controller_class
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
-from ebapf_sim.physics import CONTACT_KINDS, Simulation
+from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor, Scan
 from ebapf_sim.types import (
     Command,
@@ -329,6 +329,7 @@ class Episode:
             forces[agent.index] = cmd.force
             moves.append((agent, obs, cmd, trace, events))
         self._physics(forces if len(self.agents) > 1 else forces[0])
+        positions = [self.sim.robot_position(a.index) for a in self.agents]  # the new instant, read once
         out_events: list[Event] = []
         for agent, obs, cmd, trace, events in moves:
             total = self.sim.robot_contacts(agent.index)
@@ -345,7 +346,7 @@ class Episode:
             if self._recording:
                 self._record(agent, obs, cmd, trace, events)
             pos = obs.position
-            new_pos = self.sim.robot_position(agent.index)
+            new_pos = positions[agent.index]
             agent.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
             agent.steps = step + 1
             agent.traj[step + 1] = new_pos
@@ -354,7 +355,7 @@ class Episode:
             agent.events.extend(events)
             out_events.extend(events)
         self.steps = step + 1
-        self._observe_all([m[0] for m in moves])
+        self._observe_all([m[0] for m in moves], positions)
         for agent, *_ in moves:
             agent.events.extend(agent.final_events)
             out_events.extend(agent.final_events)
@@ -388,7 +389,7 @@ class Episode:
         return -agent.spec.robot.mass_kg * self.sim.robot_velocity(agent.index) / self.sim_params.dt_s
 
     def _touched(self, agent: _Agent) -> str:
-        kinds = [CONTACT_KINDS[i] for i in np.flatnonzero(self.sim._touching_kind[agent.index])]
+        kinds = self.sim.touching_kinds(agent.index)
         names = {"static": "an obstacle", "mover": "a mover", "robot": "another robot"}
         return " and ".join(names[k] for k in kinds) or "an obstacle"
 
@@ -459,14 +460,15 @@ class Episode:
         return self.agents[0].heading
 
     # -- the phases --------------------------------------------------------------------------------
-    def _observe_all(self, agents: list[_Agent] | None = None) -> None:
-        """Check the end of the episode for the robots that moved, then let each sense and map."""
+    def _observe_all(self, agents: list[_Agent] | None = None, positions: list[np.ndarray] | None = None) -> None:
+        """Check the end of the episode for the robots that moved (all: ``None``), at ``positions`` (every
+        robot's, read after physics; ``None``: read now), then let each sense and map."""
+        if positions is None:
+            positions = [self.sim.robot_position(a.index) for a in self.agents]
         movers = self.sim.mover_positions() if self.world.movers else None
-        robots = (np.array([self.sim.robot_position(a.index) for a in self.agents]) if len(self.agents) > 1
-                  else None)
+        robots = np.array(positions) if len(self.agents) > 1 else None
         for agent in self.agents if agents is None else agents:
-            pos = self.sim.robot_position(agent.index) if robots is None else robots[agent.index]
-            self._observe(agent, pos, movers, robots)
+            self._observe(agent, positions[agent.index], movers, robots)
 
     def _observe(self, agent: _Agent, pos: np.ndarray, movers: np.ndarray | None,
                  robots: np.ndarray | None) -> None:

@@ -59,12 +59,6 @@ class OccupancyGrid:
         return self.ny, self.nx
 
     @property
-    def removed_centers(self) -> np.ndarray:
-        """Centres of the cells the last :meth:`integrate` cleared (a forgetting grid)."""
-        riy, rix = np.divmod(self._removed[: self.removed], self.nx)
-        return self.center(rix, riy).reshape(-1, 2)
-
-    @property
     def occupied_centers(self) -> np.ndarray:
         """World coordinates of every occupied cell centre: in order of discovery for a hits-only grid;
         for a forgetting grid the cells added by the last :meth:`integrate` are still the last ones."""

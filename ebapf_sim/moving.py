@@ -31,10 +31,6 @@ class MovingShapes:
     circles: np.ndarray = field(default_factory=lambda: _EMPTY_CIRCLES)
     segments: np.ndarray = field(default_factory=lambda: _EMPTY_SEGMENTS)
 
-    @property
-    def empty(self) -> bool:
-        return self.circles.shape[0] == 0 and self.segments.shape[0] == 0
-
     def cast(self, origin: np.ndarray, dirs: np.ndarray, ranges: np.ndarray,
              hit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The beams ``origin + t * dirs`` (unit ``dirs``, ``(N, 2)``) shortened to the nearest moving

@@ -135,10 +135,6 @@ class Simulation:
                 raise ValueError("dt_s/substeps too large: the robot could move more than its radius per substep")
 
     @property
-    def n_robots(self) -> int:
-        return len(self.bodies)
-
-    @property
     def contacts(self) -> int:
         """Robot 0's contacts, of every kind."""
         return int(self.contacts_by_kind[0].sum())
@@ -171,7 +167,7 @@ class Simulation:
 
     def step(self, force: np.ndarray) -> None:
         """Advance one control period with ``force`` (N, world frame): ``(2,)`` for robot 0 alone, or
-        ``(n_robots, 2)``; each robot's force is clipped to its ``max_force``."""
+        ``(robots, 2)``; each robot's force is clipped to its ``max_force``."""
         if self._solo and len(force) == 2:  # one robot and nothing moving: the common case, in a few calls
             self._step_one(float(force[0]), float(force[1]))
             return
@@ -213,6 +209,10 @@ class Simulation:
                 body.velocity = v * (vmax / v.length)
         self.steps += 1
         self.time_s = self.steps * self.dt
+
+    def touching_kinds(self, k: int) -> tuple[str, ...]:
+        """The kinds of thing (:data:`CONTACT_KINDS`) robot ``k`` touches right now."""
+        return tuple(CONTACT_KINDS[i] for i in np.flatnonzero(self._touching_kind[k]))
 
     @property
     def touching(self) -> bool:

@@ -499,13 +499,13 @@ class RerunRecorder:
             s.log(self._p("surface"), self._t_surface.batches(vertex_positions=g.surface_vertices(q),
                                                               vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
 
-    def _known_cells(self, grid: Any, step: int) -> np.ndarray:
+    def _known_cells(self, grid: Any, step: int, *, final: bool = False) -> np.ndarray:
         """What ``/map/occupancy`` gets at ``step``: the cells that became known (a hits-only map), or for
-        a forgetting map a snapshot of every known cell, at most every :data:`SNAPSHOT_EVERY` steps and
-        only when the map changed."""
+        a forgetting map a snapshot of every known cell, at most every :data:`SNAPSHOT_EVERY` steps (and at
+        the ``final`` pose) and only when the map changed."""
         if not self._forget:
             return self._new_cells(grid)
-        if grid.version == self._snap_version or step - self._snap_step < SNAPSHOT_EVERY:
+        if grid.version == self._snap_version or (not final and step - self._snap_step < SNAPSHOT_EVERY):
             return _NO_CELLS
         self._snap_step, self._snap_version = step, grid.version
         return grid.occupied_centers.copy()
@@ -578,7 +578,7 @@ class RerunRecorder:
             self._buf.append_pose(final.step, self._time_of(final.step), np.asarray(final.position, float),
                                   math.dist(final.position, self._goal),
                                   None if self._grid is None
-                                  else self._known_cells(self._grid, final.step + SNAPSHOT_EVERY))
+                                  else self._known_cells(self._grid, final.step, final=True))
 
     def _time_of(self, step: int) -> float:
         if self._dt is not None:
