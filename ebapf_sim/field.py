@@ -1,4 +1,4 @@
-"""The artificial potential field: pure numpy/scipy, no physics.
+"""The artificial potential field: pure numpy (and one compiled kernel for the display image), no physics.
 
 Potentials (``d`` = distance to the goal, ``rho`` = clearance = distance to the nearest known
 obstacle cell centre minus the robot radius):
@@ -27,6 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.jit import njit
 from ebapf_sim.types import FieldImage, VirtualSource
 from ebapf_sim.validate import require_positive
 
@@ -212,13 +213,15 @@ class PotentialField:
     # -- the whole image (display only) ---------------------------------------------------------
     def image(self, grid: OccupancyGrid, goal: np.ndarray, sources: tuple[VirtualSource, ...] = (), *,
               max_side: int | None = None) -> FieldImage:
-        """Potential and ``-grad U`` sampled on the grid, for display (a distance transform: never per step).
+        """Potential and ``-grad U`` sampled on the grid, for display (a whole-map pass: never per step).
 
         The samples are the cell centres, or with ``max_side`` those of every ``stride``-th cell,
         ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
         The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
-        (sources move it, the map does not always change); both are only evaluated within reach.
+        (sources move it, the map does not always change); both are only evaluated within reach. Every
+        pixel is what :meth:`sample` gives at its cell centre: the repulsion comes from the same nearest
+        known cell (:func:`_nearest_known`, with :meth:`OccupancyGrid.nearest`'s tie-breaking).
         """
         p = self.params
         c = grid.cell_m
@@ -228,36 +231,10 @@ class PotentialField:
         base = self._attraction_image(grid, goal, rows_f, cols_f)
         u, fx, fy = base[0].copy(), base[1].copy(), base[2].copy()
         if grid.n_occupied:
-            # cells farther than the reach from the known cells' bounding box feel no repulsion
-            reach = p.rho0_m + self.radius
-            m = int(math.ceil(reach / c)) + 1
-            by0, by1, bx0, bx1 = grid.bbox
-            y0, y1, x0, x1 = max(by0 - m, 0), min(by1 + m, grid.ny), max(bx0 - m, 0), min(bx1 + m, grid.nx)
-            key = (grid.version, st)
-            cached = getattr(self, "_rep_cache", None)
-            if cached is None or cached[0] is not grid or cached[1] != key:  # a new map, or it changed
-                from scipy import ndimage  # display only: imported when an image is first drawn
-
-                # the nearest known cell of every cell (scipy's feature transform); distances only at the samples
-                ft = ndimage.distance_transform_edt(~grid.occ[y0:y1, x0:x1], return_distances=False,
-                                                    return_indices=True)
-                ry = rows_f[(rows_f >= y0) & (rows_f < y1)] - y0
-                rx = cols_f[(cols_f >= x0) & (cols_f < x1)] - x0
-                # the samples are every st-th cell: a strided view, not a gather
-                sub = (slice(ry[0], None, st), slice(rx[0], None, st)) if ry.size and rx.size else np.ix_(ry, rx)
-                iy, ix = ft[0][sub], ft[1][sub]
-                dy = (iy - ry[:, None]).astype(np.float64)
-                dx = (ix - rx[None, :]).astype(np.float64)
-                rr, cc = np.nonzero(np.sqrt(dy * dy + dx * dx) * c < reach)  # sqrt of exact integers: scipy's
-                fr, fc = ry[rr], rx[cc]  # crop-relative fine indices of the samples within reach
-                ox = (fc - ix[rr, cc]) * c
-                oy = (fr - iy[rr, cc]) * c
-                rep = (np.zeros_like(u), np.zeros_like(u), np.zeros_like(u))
-                self._add_radial(*rep, (fr + y0) // st, (fc + x0) // st, ox, oy, p.kr, p.rho0_m, p.rho_min_m)
-                self._rep_cache = cached = (grid, key, rep)
-            u += cached[2][0]
-            fx += cached[2][1]
-            fy += cached[2][2]
+            rep = self._repulsion_image(grid, rows_f, cols_f, st)
+            u += rep[0]
+            fx += rep[1]
+            fy += rep[2]
         for s in sources:
             reach = s.influence_m + self.radius
             k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
@@ -275,6 +252,39 @@ class PotentialField:
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
                           x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
+
+    def _repulsion_image(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray,
+                         st: int) -> tuple[np.ndarray, ...]:
+        """``(U_rep, Fx, Fy)`` of the known cells at the samples ``rows_f x cols_f`` (every ``st``-th cell).
+
+        Cached per (grid, map version, samples). Each sample's nearest known cell is the one
+        :meth:`sample` finds there (:func:`_nearest_known`), and the Khatib term is computed with the same
+        operations as :meth:`sample`'s, so the pixel is that sample's repulsion, bit for bit.
+        """
+        key = (grid.version, st)
+        cached = getattr(self, "_rep_cache", None)
+        if cached is not None and cached[0] is grid and cached[1] == key:
+            return cached[2]
+        p = self.params
+        c = grid.cell_m
+        reach = p.rho0_m + self.radius
+        n = math.ceil(reach / c)  # a cell more than n cells away along either axis is beyond reach
+        by0, by1, bx0, bx1 = grid.bbox
+        y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, grid.ny), max(bx0 - n, 0), min(bx1 + n, grid.nx)
+        size = rows_f.shape[0] * cols_f.shape[0]
+        at, ox, oy, d2 = np.empty(size, np.int64), np.empty(size), np.empty(size), np.empty(size)
+        m = _nearest_known(grid.occ, y0, y1, x0, x1, rows_f, cols_f, n, grid.x0, grid.y0, c, at, ox, oy, d2)
+        at, ox, oy, dist = at[:m], ox[:m], oy[:m], np.sqrt(d2[:m])
+        ur, du = khatib_array(dist - self.radius, p.kr, p.rho0_m, p.rho_min_m)  # as sample(): khatib, then
+        push = (du != 0.0) & (dist > 0.0)                                       # -du * offset / dist
+        safe = np.where(push, dist, 1.0)
+        shape = (rows_f.shape[0], cols_f.shape[0])
+        rep = (np.zeros(shape), np.zeros(shape), np.zeros(shape))
+        rep[0].reshape(-1)[at] = ur
+        rep[1].reshape(-1)[at] = np.where(push, -du * ox / safe, 0.0)
+        rep[2].reshape(-1)[at] = np.where(push, -du * oy / safe, 0.0)
+        self._rep_cache = (grid, key, rep)
+        return rep
 
     def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                     ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
@@ -308,3 +318,124 @@ class PotentialField:
         images = (u, -scale * dx, -scale * dy)
         self._att_cache = (key, images)
         return images
+
+
+# -- compiled kernels (display only) --------------------------------------------------------------------
+@njit
+def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np.ndarray, cols: np.ndarray,
+                   n: int, gx0: float, gy0: float, cell: float, at: np.ndarray, ox: np.ndarray, oy: np.ndarray,
+                   d2: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The nearest occupied cell centre of every sample cell ``(rows[i], cols[j])`` (at its centre), exactly
+    as :meth:`~ebapf_sim.grid.OccupancyGrid.nearest` picks it there: the smallest squared distance, computed
+    with its arithmetic (``(cx - x) ** 2 + (cy - y) ** 2`` on world centres), the first in row-major order
+    among equal ones; only cells at most ``n`` cells away along each axis count. The crop
+    ``occ[y0:y1, x0:x1]`` holds every occupied cell and the samples within ``n`` cells of one; the samples
+    outside it have none. ``rows`` and ``cols`` ascend.
+
+    Writes, for the ``m`` samples (returned) that have such a cell, in row-major order: the flat sample
+    index ``at = i * len(cols) + j``, the offset ``(ox, oy) = (x - cx, y - cy)`` from the cell centre to the
+    sample and the squared distance ``d2``.
+
+    How: for each sampled row, the row distance from each of its cells to the nearest occupied cell above
+    and below in its column (:func:`_column_distances`). A sample then looks at the columns ``a`` away,
+    outwards from the nearest column that has a cell within ``n`` rows, while ``a**2`` can still beat the
+    best integer squared distance ``a**2 + g**2`` found. The integer distance decides between cells at
+    different distances (their squared distances differ by at least one squared cell, far above rounding);
+    the floating-point one and the row-major order decide between cells at the same distance, as the grid's
+    own search does.
+    """
+    h, w = y1 - y0, x1 - x0
+    up, down = _column_distances(occ, y0, y1, x0, x1, rows, n)
+    near = np.empty(w, np.int64)  # columns from each cell to the nearest column with a cell within n rows
+    limit = n * n
+    m = 0
+    for i in range(rows.shape[0]):
+        r = rows[i] - y0
+        if r < 0 or r >= h:
+            continue
+        _columns_to_nearest(up[i], down[i], n, near)
+        y = gy0 + (rows[i] + 0.5) * cell
+        for j in range(cols.shape[0]):
+            c = cols[j] - x0
+            if c < 0 or c >= w or near[c] > n:  # outside the crop, or no cell within n cells
+                continue
+            x = gx0 + (cols[j] + 0.5) * cell
+            best_int = limit + 1  # no cell yet
+            best = math.inf
+            br = bc = -1
+            bx = by = 0.0
+            for a in range(near[c], n + 1):  # columns a away, outwards, while a**2 can still beat the best
+                if a * a > best_int:
+                    break
+                for t in range(2 if a else 1):  # the column a to the left, then the one a to the right
+                    cc = c - a if t == 0 else c + a
+                    if cc < 0 or cc >= w:
+                        continue
+                    gu, gd = up[i, cc], down[i, cc]
+                    g = min(gu, gd)
+                    key = a * a + g * g
+                    if g > n or key > best_int:
+                        continue
+                    for side in range(2):  # the cell above, then the one below (one cell when g == 0)
+                        if (side == 0 and gu != g) or (side == 1 and (gd != g or g == 0)):
+                            continue
+                        rr = r - g if side == 0 else r + g
+                        cx = gx0 + (x0 + cc + 0.5) * cell
+                        cy = gy0 + (y0 + rr + 0.5) * cell
+                        d = (cx - x) ** 2 + (cy - y) ** 2
+                        if key < best_int or d < best or (d == best and (rr < br or (rr == br and cc < bc))):
+                            best_int, best, br, bc, bx, by = key, d, rr, cc, cx, cy
+            if best_int <= limit:
+                at[m] = i * cols.shape[0] + j
+                ox[m] = x - bx
+                oy[m] = y - by
+                d2[m] = best
+                m += 1
+    return m
+
+
+@njit
+def _column_distances(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np.ndarray,
+                      n: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``(up, down)``: for each sampled row ``rows[i]`` inside the crop ``occ[y0:y1, x0:x1]`` and each column
+    ``c`` of the crop, how many rows up (``up[i, c]``) and down (``down[i, c]``) the nearest occupied cell of
+    that column is (0: the cell itself), ``n + 1`` when it is farther than ``n`` (one sweep each way)."""
+    h, w = y1 - y0, x1 - x0
+    far = n + 1
+    up = np.empty((rows.shape[0], w), np.int64)  # rows outside the crop are left unset
+    down = np.empty((rows.shape[0], w), np.int64)
+    g = np.full(w, far, np.int64)
+    i = 0
+    for r in range(h):  # downwards: the distance to the nearest occupied cell above, per column
+        for c in range(w):
+            g[c] = 0 if occ[y0 + r, x0 + c] else min(g[c] + 1, far)
+        while i < rows.shape[0] and rows[i] <= y0 + r:
+            if rows[i] == y0 + r:
+                up[i] = g
+            i += 1
+    g[:] = far
+    i = rows.shape[0] - 1
+    for r in range(h - 1, -1, -1):  # upwards: the nearest one below
+        for c in range(w):
+            g[c] = 0 if occ[y0 + r, x0 + c] else min(g[c] + 1, far)
+        while i >= 0 and rows[i] >= y0 + r:
+            if rows[i] == y0 + r:
+                down[i] = g
+            i -= 1
+    return up, down
+
+
+@njit
+def _columns_to_nearest(up: np.ndarray, down: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover
+    """``out[c]``: how many columns from ``c`` the nearest column with an occupied cell within ``n`` rows is
+    (``n + 1`` when it is farther than ``n``), from one row's :func:`_column_distances` (a sweep each way)."""
+    w = up.shape[0]
+    far = n + 1
+    d = far
+    for c in range(w):
+        d = 0 if min(up[c], down[c]) <= n else min(d + 1, far)
+        out[c] = d
+    d = far
+    for c in range(w - 1, -1, -1):
+        d = 0 if min(up[c], down[c]) <= n else min(d + 1, far)
+        out[c] = min(out[c], d)

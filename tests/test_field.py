@@ -200,6 +200,31 @@ def test_subsampled_image_pixels_are_exact_samples():
         np.testing.assert_allclose([img.fx[r, k], img.fy[r, k]], s.f_total, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("max_side", [None, 64])  # every cell; every 2nd cell
+def test_every_image_pixel_is_the_sample_at_its_cell_centre_even_at_ties(max_side):
+    """On a lattice of known cells (most cell centres are equally near two or four of them) every pixel is
+    ``sample`` at the cell's centre, forces included: the image's nearest cell is the one the grid's search
+    picks (the first of equally near cells in row-major order), not merely one as near."""
+    g = OccupancyGrid((-1.3, 0.7, 8.7, 10.7), 0.1)  # an origin off the cell lattice: rounding in the distances
+    lattice = [(g.x0 + 0.1 * (i + 0.5), g.y0 + 0.1 * (j + 0.5)) for i in range(8, 95, 4) for j in range(6, 97, 4)]
+    g.mark_points(np.array(lattice + [(3.0, 3.0), (3.41, 6.77)]))  # and two cells off the lattice
+    src = VirtualSource(ident=0, position=(4.0, 6.0), spawn_point=(4.0, 5.0), radius_m=1.0, gain=4.0,
+                        influence_m=2.5, born_step=0)
+    f = field(source_fmax_n=4.0)
+    img = f.image(g, GOAL, (src,), max_side=max_side)
+    st = 1 if max_side is None else math.ceil(max(g.nx, g.ny) / max_side)
+    ties = 0
+    for r in range(img.u.shape[0]):
+        for k in range(img.u.shape[1]):
+            x, y = (float(v) for v in g.center(st * k, st * r))
+            s = f.sample(x, y, g, GOAL, (src,))
+            expected = np.float32([s.u, *s.f_total])
+            assert np.array_equal([img.u[r, k], img.fx[r, k], img.fy[r, k]], expected), (r, k)
+            d = np.sort(np.hypot(*(g.occupied_centers - (x, y)).T))
+            ties += d[1] - d[0] < 1e-9 and d[0] < P.rho0_m + R
+    assert ties > 0.2 * img.u.size  # the lattice makes ties common
+
+
 def test_image_follows_map_changes():
     """The cached repulsion is recomputed when the map gains cells, and for another grid."""
     f = field()
