@@ -153,6 +153,7 @@ class PotentialField:
         self.radius = float(robot_radius_m)
         self.source_fmax_n = float(source_fmax_n)
         self._search_m = params.rho0_m + self.radius
+        self._sum_of: tuple[np.ndarray, ...] | None = None  # the attraction images self._sum was made with
 
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
@@ -219,22 +220,20 @@ class PotentialField:
         ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
         The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
-        (sources move it, the map does not always change); both are only evaluated within reach. Every
-        pixel is what :meth:`sample` gives at its cell centre: the repulsion comes from the same nearest
-        known cell (:func:`_nearest_known`, with :meth:`OccupancyGrid.nearest`'s tie-breaking).
+        (sources move it, the map does not always change; a map that only gains cells is updated from
+        its new cells); both are only evaluated within reach. Every pixel is what :meth:`sample` gives at
+        its cell centre: the repulsion comes from the same nearest known cell (:class:`_KnownCells`, with
+        :meth:`OccupancyGrid.nearest`'s tie-breaking).
         """
         p = self.params
         c = grid.cell_m
         st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
         rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
         cols_f = np.arange(0, grid.nx, st)
-        base = self._attraction_image(grid, goal, rows_f, cols_f)
-        u, fx, fy = base[0].copy(), base[1].copy(), base[2].copy()
+        known = self._attraction_image(grid, goal, rows_f, cols_f)
         if grid.n_occupied:
-            rep = self._repulsion_image(grid, rows_f, cols_f, st)
-            u += rep[0]
-            fx += rep[1]
-            fy += rep[2]
+            known = self._known_image(grid, known, rows_f, cols_f, st)
+        u, fx, fy = (a.copy() for a in known) if sources else known  # the cached images are not changed below
         for s in sources:
             reach = s.influence_m + self.radius
             k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
@@ -253,38 +252,19 @@ class PotentialField:
         return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
                           x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
 
-    def _repulsion_image(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray,
-                         st: int) -> tuple[np.ndarray, ...]:
-        """``(U_rep, Fx, Fy)`` of the known cells at the samples ``rows_f x cols_f`` (every ``st``-th cell).
-
-        Cached per (grid, map version, samples). Each sample's nearest known cell is the one
-        :meth:`sample` finds there (:func:`_nearest_known`), and the Khatib term is computed with the same
-        operations as :meth:`sample`'s, so the pixel is that sample's repulsion, bit for bit.
-        """
-        key = (grid.version, st)
-        cached = getattr(self, "_rep_cache", None)
-        if cached is not None and cached[0] is grid and cached[1] == key:
-            return cached[2]
-        p = self.params
-        c = grid.cell_m
-        reach = p.rho0_m + self.radius
-        n = math.ceil(reach / c)  # a cell more than n cells away along either axis is beyond reach
-        by0, by1, bx0, bx1 = grid.bbox
-        y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, grid.ny), max(bx0 - n, 0), min(bx1 + n, grid.nx)
-        size = rows_f.shape[0] * cols_f.shape[0]
-        at, ox, oy, d2 = np.empty(size, np.int64), np.empty(size), np.empty(size), np.empty(size)
-        m = _nearest_known(grid.occ, y0, y1, x0, x1, rows_f, cols_f, n, grid.x0, grid.y0, c, at, ox, oy, d2)
-        at, ox, oy, dist = at[:m], ox[:m], oy[:m], np.sqrt(d2[:m])
-        ur, du = khatib_array(dist - self.radius, p.kr, p.rho0_m, p.rho_min_m)  # as sample(): khatib, then
-        push = (du != 0.0) & (dist > 0.0)                                       # -du * offset / dist
-        safe = np.where(push, dist, 1.0)
-        shape = (rows_f.shape[0], cols_f.shape[0])
-        rep = (np.zeros(shape), np.zeros(shape), np.zeros(shape))
-        rep[0].reshape(-1)[at] = ur
-        rep[1].reshape(-1)[at] = np.where(push, -du * ox / safe, 0.0)
-        rep[2].reshape(-1)[at] = np.where(push, -du * oy / safe, 0.0)
-        self._rep_cache = (grid, key, rep)
-        return rep
+    def _known_image(self, grid: OccupancyGrid, att: tuple[np.ndarray, ...], rows_f: np.ndarray,
+                     cols_f: np.ndarray, st: int) -> tuple[np.ndarray, ...]:
+        """``(U, Fx, Fy)`` of the attraction ``att`` plus the known cells' repulsion at the samples ``rows_f x
+        cols_f`` (every ``st``-th cell), cached per map version (and attraction)."""
+        known = getattr(self, "_known", None)
+        if known is None or known.grid is not grid or known.st != st:
+            p = self.params
+            known = self._known = _KnownCells(grid, rows_f, cols_f, st, self.radius, p.kr, p.rho0_m, p.rho_min_m)
+        if known.update() or self._sum_of is not att:  # the repulsion or the attraction changed
+            rep = known.images
+            self._sum = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])
+            self._sum_of = att
+        return self._sum
 
     def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                     ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
@@ -320,29 +300,107 @@ class PotentialField:
         return images
 
 
+class _KnownCells:
+    """The known cells' repulsion at the display samples of one grid, kept up to date as its map changes.
+
+    For every sample it keeps its nearest known cell as :meth:`~ebapf_sim.grid.OccupancyGrid.nearest`
+    picks it there (the best cell's key: integer and floating-point squared distance, row, column; see
+    :func:`_nearest_known`) and its centre. A map that only gains cells (hits-only) is updated from the
+    cells added since the last update, each of which can only change the samples within ``n`` cells of it
+    (:func:`_nearest_update`); any other change (a forgetting map clears cells) is recomputed whole. The
+    Khatib term is then evaluated where the nearest cell changed, with :meth:`PotentialField.sample`'s
+    operations (``khatib``, then ``-du * offset / dist``), so each pixel is that sample's repulsion, bit for
+    bit.
+    """
+
+    def __init__(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray, st: int, radius: float,
+                 kr: float, rho0: float, rho_min: float):
+        self.grid, self.st, self.rows, self.cols = grid, st, rows_f, cols_f
+        self.radius, self.kr, self.rho0, self.rho_min = radius, kr, rho0, rho_min
+        self.n = math.ceil((rho0 + radius) / grid.cell_m)  # a cell more than n cells away on an axis is beyond reach
+        shape = (rows_f.shape[0], cols_f.shape[0])
+        size = shape[0] * shape[1]
+        c = grid.cell_m
+        # the samples' coordinates, as sample() gets them (a cell centre), flat in row-major order
+        self.x = np.tile(grid.x0 + (cols_f + 0.5) * c, shape[0])
+        self.y = np.repeat(grid.y0 + (rows_f + 0.5) * c, shape[1])
+        self.key = np.empty(size, np.int64)  # per sample: the best cell's key, then its centre
+        self.d2, self.row, self.col = np.empty(size), np.empty(size, np.int64), np.empty(size, np.int64)
+        self.cx, self.cy = np.empty(size), np.empty(size)
+        self._changed = np.empty(size, np.int64)  # scratch: the samples an update changed
+        self._mark = np.zeros(size, bool)
+        self.images = (np.zeros(shape), np.zeros(shape), np.zeros(shape))  # U_rep, Fx, Fy
+        self.version = -1
+        self.cells = 0  # the grid's occupied cells taken in (hits-only: a prefix of occupied_centers)
+
+    def update(self) -> bool:
+        """Follow the grid to its current map; whether anything changed."""
+        g = self.grid
+        if g.version == self.version:
+            return False
+        state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
+        if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
+            ix, iy = g.cell_of(g.occupied_centers[self.cells:])
+            m = _nearest_update(self.rows, self.cols, self.n, g.x0, g.y0, g.cell_m, iy, ix, *state,
+                                self._changed, self._mark)
+        else:  # the whole map
+            by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
+            n = self.n
+            y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
+            self.key[:] = n * n + 1  # no cell
+            for image in self.images:
+                image[:] = 0.0
+            m = _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, *state,
+                               self._changed)
+        self._repulsion_at(self._changed[:m])
+        self.version, self.cells = g.version, g.n_occupied
+        return True
+
+    def _repulsion_at(self, at: np.ndarray) -> None:
+        """The Khatib term at the samples ``at`` (flat indices), from their nearest cells."""
+        ox, oy = self.x[at] - self.cx[at], self.y[at] - self.cy[at]
+        dist = np.sqrt(self.d2[at])
+        ur, du = khatib_array(dist - self.radius, self.kr, self.rho0, self.rho_min)
+        push = (du != 0.0) & (dist > 0.0)  # sample(): no push beyond reach, nor on the cell itself
+        safe = np.where(push, dist, 1.0)
+        u, fx, fy = (image.reshape(-1) for image in self.images)
+        u[at] = ur
+        fx[at] = np.where(push, -du * ox / safe, 0.0)
+        fy[at] = np.where(push, -du * oy / safe, 0.0)
+
+
 # -- compiled kernels (display only) --------------------------------------------------------------------
 @njit
-def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np.ndarray, cols: np.ndarray,
-                   n: int, gx0: float, gy0: float, cell: float, at: np.ndarray, ox: np.ndarray, oy: np.ndarray,
-                   d2: np.ndarray) -> int:  # pragma: no cover - compiled
-    """The nearest occupied cell centre of every sample cell ``(rows[i], cols[j])`` (at its centre), exactly
-    as :meth:`~ebapf_sim.grid.OccupancyGrid.nearest` picks it there: the smallest squared distance, computed
-    with its arithmetic (``(cx - x) ** 2 + (cy - y) ** 2`` on world centres), the first in row-major order
-    among equal ones; only cells at most ``n`` cells away along each axis count. The crop
-    ``occ[y0:y1, x0:x1]`` holds every occupied cell and the samples within ``n`` cells of one; the samples
-    outside it have none. ``rows`` and ``cols`` ascend.
+def _better(key: int, d: float, r: int, c: int, bkey: int, bd: float, br: int, bc: int) -> bool:  # pragma: no cover
+    """Whether cell ``(r, c)`` at integer squared distance ``key`` (in cells) and squared distance ``d`` (m**2)
+    from a sample is nearer than the best one so far, as :meth:`~ebapf_sim.grid.OccupancyGrid.nearest` decides.
 
-    Writes, for the ``m`` samples (returned) that have such a cell, in row-major order: the flat sample
-    index ``at = i * len(cols) + j``, the offset ``(ox, oy) = (x - cx, y - cy)`` from the cell centre to the
-    sample and the squared distance ``d2``.
+    The grid's search keeps the first cell in row-major order among equal squared distances ``d``. The
+    integer distance decides between cells at different distances (their squared distances differ by at
+    least one squared cell, far above rounding); ``d``, then the row and the column decide between cells
+    at the same one.
+    """
+    return key < bkey or (key == bkey and (d < bd or (d == bd and (r < br or (r == br and c < bc)))))
+
+
+@njit
+def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np.ndarray, cols: np.ndarray,
+                   n: int, gx0: float, gy0: float, cell: float, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
+                   bcol: np.ndarray, bx: np.ndarray, by: np.ndarray, found: np.ndarray) -> int:  # pragma: no cover
+    """The nearest occupied cell of every sample cell ``(rows[i], cols[j])`` (at its centre), as
+    :meth:`~ebapf_sim.grid.OccupancyGrid.nearest` picks it there (see :func:`_better`; squared distances
+    with its arithmetic, ``(cx - x) ** 2 + (cy - y) ** 2`` on world centres); only cells at most ``n`` cells
+    away along each axis and within ``n`` cells count. The crop ``occ[y0:y1, x0:x1]`` holds every occupied
+    cell and the samples near one; ``rows`` and ``cols`` ascend.
+
+    For a sample that has such a cell (flat index ``f = i * len(cols) + j``, listed in ``found[:m]``, ``m``
+    returned) it writes the cell's key (``key[f]``: integer squared distance in cells, ``d2[f]``, ``brow[f]``,
+    ``bcol[f]``) and centre ``(bx, by)[f]``; the others are left as they are.
 
     How: for each sampled row, the row distance from each of its cells to the nearest occupied cell above
     and below in its column (:func:`_column_distances`). A sample then looks at the columns ``a`` away,
     outwards from the nearest column that has a cell within ``n`` rows, while ``a**2`` can still beat the
-    best integer squared distance ``a**2 + g**2`` found. The integer distance decides between cells at
-    different distances (their squared distances differ by at least one squared cell, far above rounding);
-    the floating-point one and the row-major order decide between cells at the same distance, as the grid's
-    own search does.
+    best integer squared distance ``a**2 + g**2`` found.
     """
     h, w = y1 - y0, x1 - x0
     up, down = _column_distances(occ, y0, y1, x0, x1, rows, n)
@@ -363,7 +421,7 @@ def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np
             best_int = limit + 1  # no cell yet
             best = math.inf
             br = bc = -1
-            bx = by = 0.0
+            px = py = 0.0
             for a in range(near[c], n + 1):  # columns a away, outwards, while a**2 can still beat the best
                 if a * a > best_int:
                     break
@@ -373,24 +431,64 @@ def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np
                         continue
                     gu, gd = up[i, cc], down[i, cc]
                     g = min(gu, gd)
-                    key = a * a + g * g
-                    if g > n or key > best_int:
+                    k = a * a + g * g
+                    if g > n or k > best_int:
                         continue
                     for side in range(2):  # the cell above, then the one below (one cell when g == 0)
                         if (side == 0 and gu != g) or (side == 1 and (gd != g or g == 0)):
                             continue
-                        rr = r - g if side == 0 else r + g
-                        cx = gx0 + (x0 + cc + 0.5) * cell
-                        cy = gy0 + (y0 + rr + 0.5) * cell
+                        rr = y0 + (r - g if side == 0 else r + g)  # the cell, in grid indices
+                        cg = x0 + cc
+                        cx = gx0 + (cg + 0.5) * cell
+                        cy = gy0 + (rr + 0.5) * cell
                         d = (cx - x) ** 2 + (cy - y) ** 2
-                        if key < best_int or d < best or (d == best and (rr < br or (rr == br and cc < bc))):
-                            best_int, best, br, bc, bx, by = key, d, rr, cc, cx, cy
+                        if _better(k, d, rr, cg, best_int, best, br, bc):
+                            best_int, best, br, bc, px, py = k, d, rr, cg, cx, cy
             if best_int <= limit:
-                at[m] = i * cols.shape[0] + j
-                ox[m] = x - bx
-                oy[m] = y - by
-                d2[m] = best
+                f = i * cols.shape[0] + j
+                key[f], d2[f], brow[f], bcol[f], bx[f], by[f] = best_int, best, br, bc, px, py
+                found[m] = f
                 m += 1
+    return m
+
+
+@njit
+def _nearest_update(rows: np.ndarray, cols: np.ndarray, n: int, gx0: float, gy0: float, cell: float,
+                    new_iy: np.ndarray, new_ix: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
+                    bcol: np.ndarray, bx: np.ndarray, by: np.ndarray, changed: np.ndarray,
+                    mark: np.ndarray) -> int:  # pragma: no cover - compiled
+    """Take the new occupied cells ``(new_iy, new_ix)`` into the samples' nearest cells kept by
+    :func:`_nearest_known` (the same arrays, candidates and comparison): each new cell is compared with the
+    best cell of every sample within ``n`` cells of it. Writes the samples that changed to
+    ``changed[:m]`` (each once; ``mark`` is all False on entry and on return) and returns ``m``."""
+    limit = n * n
+    ncols = cols.shape[0]
+    m = 0
+    for t in range(new_iy.shape[0]):
+        ci, cj = new_iy[t], new_ix[t]
+        cx = gx0 + (cj + 0.5) * cell
+        cy = gy0 + (ci + 0.5) * cell
+        i0, i1 = np.searchsorted(rows, ci - n), np.searchsorted(rows, ci + n, side="right")
+        j0, j1 = np.searchsorted(cols, cj - n), np.searchsorted(cols, cj + n, side="right")
+        for i in range(i0, i1):
+            dy = rows[i] - ci
+            y = gy0 + (rows[i] + 0.5) * cell
+            for j in range(j0, j1):
+                dx = cols[j] - cj
+                k = dx * dx + dy * dy
+                if k > limit:
+                    continue
+                x = gx0 + (cols[j] + 0.5) * cell
+                d = (cx - x) ** 2 + (cy - y) ** 2
+                f = i * ncols + j
+                if _better(k, d, ci, cj, key[f], d2[f], brow[f], bcol[f]):
+                    key[f], d2[f], brow[f], bcol[f], bx[f], by[f] = k, d, ci, cj, cx, cy
+                    if not mark[f]:
+                        mark[f] = True
+                        changed[m] = f
+                        m += 1
+    for t in range(m):
+        mark[changed[t]] = False
     return m
 
 
