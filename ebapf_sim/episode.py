@@ -548,7 +548,7 @@ class Episode:
         rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
                                 scan=obs.scan, command=cmd, trace=trace,
                                 distance_to_goal_m=agent.dist, true_clearance_m=agent.clear,
-                                contacts=self.sim.robot_contacts(agent.index), grid=agent.grid,
+                                contacts=agent.contacts_seen, grid=agent.grid,  # step() has just counted them
                                 grid_changed=grid_changed, field=fimg, movers=agent.movers))
 
 

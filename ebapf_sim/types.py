@@ -148,7 +148,7 @@ class FieldImage:
     cell_m: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every step: not frozen (5x cheaper to build); treat as read-only
 class StepRecord:
     """Everything the recorder may log about one step (after physics has advanced)."""
 
