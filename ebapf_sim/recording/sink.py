@@ -7,6 +7,10 @@ exit 0 and a file ``rerun rrd verify`` rejects). Here rerun writes into a pipe i
 :meth:`FileSink.check` / :meth:`FileSink.finish` raise it as a :class:`RecordingWriteError` naming the
 file. A recording that could not be written completely is removed: no file claims to be good when it
 is not. The bytes in the file are exactly those rerun's file sink would have written.
+
+The file is made durable (``fsync``) before it is called finished. So that the episode does not wait for
+the disk at its end, the writer thread syncs the file each time :data:`SYNC_BYTES` more have been written,
+while the episode runs; the last sync then only has the tail to write.
 Elsewhere than Linux rerun writes the file itself (no detection).
 """
 
@@ -23,6 +27,8 @@ from ebapf_sim.fileio import OutputWriteError, write_all
 __all__ = ["FileSink", "RecordingWriteError"]
 
 _PROC_FD = Path("/proc/self/fd")
+SYNC_BYTES = 1 << 20
+"""The writer thread syncs the file to disk each time this many more bytes have been written."""
 
 
 class RecordingWriteError(OutputWriteError):
@@ -71,11 +77,16 @@ class FileSink:
             os.close(self._write_end)  # rerun holds its own descriptor now: its disconnect ends the pipe
 
     def _pump(self) -> None:
+        unsynced = 0
         try:
             while data := os.read(self._read, 1 << 16):
                 if self.error is None:
                     try:
                         _write(self._fd, data)
+                        unsynced += len(data)
+                        if unsynced >= SYNC_BYTES:  # on disk now, not all at the end (see the module's doc)
+                            os.fdatasync(self._fd)
+                            unsynced = 0
                     except OSError as exc:
                         self.error = exc
         finally:
