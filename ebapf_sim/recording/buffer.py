@@ -1,4 +1,13 @@
-"""The per-step buffer: preallocated arrays sent to rerun as ``send_columns`` batches."""
+"""What waits to be sent: per-step rows in preallocated arrays, and the occasional rows (field images,
+events, sources), all sent as ``send_columns`` batches.
+
+Logging a row with ``rr.log`` costs 50-250 us of Python in rerun (more between two steps, with the caches
+cold), sending a whole column about 0.1 ms: so nothing is logged row by row while the episode runs. A
+step's data is written into arrays (:class:`StepBuffer`); a field image, an event or a change of the
+sources is kept as it came (:class:`FieldFrames`, :class:`Rows`), and all of it is turned into columns
+together, every :data:`BATCH_STEPS` steps and at the end. Each row holds exactly what logging it alone
+would have held (the same components, values and times); only the chunks differ.
+"""
 
 from __future__ import annotations
 
@@ -7,23 +16,34 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
+from ebapf_sim.recording import columns as col
 from ebapf_sim.recording.style import FORCES, METRICS, FieldGeometry, entity_path, force_arrows
-from ebapf_sim.types import StepRecord
+from ebapf_sim.recording.template import Template
+from ebapf_sim.types import FieldImage, StepRecord
 
 BATCH_STEPS = 1000
 """Steps buffered before they are sent with ``send_columns`` (fewer, larger chunks keep the file's
 footer index, which rerun holds in memory until the file is closed, small)."""
-_STRIP_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
-
+FRAMES_MAX = 32
+"""Field images kept at most before they are sent (each holds three float32 images)."""
 
 # the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics
 _STEP, _TIME, _POS = 0, 1, slice(2, 4)
 _FORCES = slice(4, 4 + 2 * len(FORCES))
 _METRICS = 4 + 2 * len(FORCES)
 _NCOL = _METRICS + len(METRICS)
+_NO_CELLS = np.zeros((0, 2))
+
+Batch = tuple[str, list[rr.TimeColumn], list[rr.ComponentColumn]]
+"""``(entity, index columns, component columns)``: the arguments of one ``send_columns`` call."""
+
+
+def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:
+    """``sim_time`` values (s) as rerun's ``set_time`` turns them into nanoseconds (rounded), for the
+    occasional rows: the same times as when each was logged on its own."""
+    return np.array([round(1e9 * float(t)) for t in times_s], np.int64).astype("timedelta64[ns]")
 
 
 class StepBuffer:
@@ -42,7 +62,7 @@ class StepBuffer:
         self.ends = np.zeros((capacity, rays, 2), np.float64)
         self.hit = np.zeros((capacity, rays), bool)
         self.occ = np.zeros((capacity * rays, 2), np.float64)  # newly known occupied cells (at most one per beam)
-        self.occ_len = np.zeros(capacity, np.int64)
+        self.occ_len = np.zeros(capacity, np.int64)  # cells added at each row (0 unless written)
         self.no = 0
         self.has_scan = np.zeros(capacity, bool)
         self.n = 0
@@ -54,30 +74,30 @@ class StepBuffer:
     def full(self) -> bool:
         return self.n >= self.cap
 
-    def set_surface(self, geometry: FieldGeometry, q: np.ndarray) -> None:
-        """The potential surface (quantised image ``q``) under the rows appended from now on."""
-        self.surfaces.append((self.n, geometry, q))
+    def set_surface(self, row: int, geometry: FieldGeometry, q: np.ndarray) -> None:
+        """The potential surface (quantised image ``q``) under the rows from ``row`` on."""
+        self.surfaces.append((row, geometry, q))
 
     def append(self, rec: StepRecord, new_cells: np.ndarray) -> None:
         """One step, with the centres of the occupied cells that became known at it."""
         k = self.n
         tr = rec.trace
-        p, v, fa, fr, fs, ft = rec.position, rec.velocity, tr.f_att, tr.f_rep, tr.f_src, tr.f_total
-        self.rows[k] = (rec.step, rec.time_s, p[0], p[1], fa[0], fa[1], fr[0], fr[1], fs[0], fs[1], ft[0], ft[1],
-                        rec.distance_to_goal_m, math.hypot(v[0], v[1]), math.hypot(ft[0], ft[1]),
+        vx, vy = rec.velocity.tolist()
+        fx, fy = tr.f_total.tolist()
+        self.rows[k] = (rec.step, rec.time_s, *rec.position.tolist(), *tr.f_att.tolist(), *tr.f_rep.tolist(),
+                        *tr.f_src.tolist(), fx, fy, rec.distance_to_goal_m, math.hypot(vx, vy), math.hypot(fx, fy),
                         rec.true_clearance_m)
         scan = rec.scan
         self.ends[k] = scan.points
         self.hit[k] = scan.hit
         self.has_scan[k] = True
-        self._add_cells(k, new_cells)
+        if new_cells.shape[0]:
+            self._add_cells(k, new_cells)
         self.n = k + 1
 
     def _add_cells(self, k: int, cells: np.ndarray) -> None:
         c = cells.shape[0]
         self.occ_len[k] = c
-        if c == 0:
-            return
         if self.no + c > self.occ.shape[0]:
             self.occ = np.concatenate([self.occ, np.zeros((max(c, self.occ.shape[0]), 2))])
         self.occ[self.no:self.no + c] = cells
@@ -93,7 +113,8 @@ class StepBuffer:
         row[:] = np.nan
         row[_STEP], row[_TIME], row[_POS] = step, time_s, pos
         row[_METRICS] = dist
-        self._add_cells(k, np.zeros((0, 2)) if new_cells is None else new_cells)
+        if new_cells is not None and new_cells.shape[0]:
+            self._add_cells(k, new_cells)
         self.has_scan[k] = False
         self.n = k + 1
 
@@ -104,74 +125,171 @@ class StepBuffer:
     def clear(self) -> None:
         if self.n:
             self.prev = self.rows[self.n - 1, _POS].copy()
+        self.occ_len[:self.n] = 0
         self.n = 0
         self.no = 0
         if self.surfaces:  # the next batch starts under the last surface
             self.surfaces = [(0, *self.surfaces[-1][1:])]
 
-    def batches(self, root: str) -> Iterator[tuple[str, list[rr.TimeColumn], Any]]:
+    def batches(self, root: str) -> Iterator[Batch]:
         """``(entity, indexes, columns)`` for every per-step entity.
 
-        Every array handed to rerun is a fresh copy: rerun may keep a zero-copy reference to a
-        numpy array until it encodes the chunk on another thread, and the buffer is reused.
-        A final pose row (see :meth:`append_pose`) is always the last row; it only has the pose,
+        Every array handed to rerun is a fresh copy (the column builders copy): rerun may keep a
+        zero-copy reference to an array until it encodes the chunk on another thread, and the buffer is
+        reused. A final pose row (see :meth:`append_pose`) is always the last row; it only has the pose,
         the path and the distance to the goal, so the other entities get one row fewer.
         """
         n = self.n
         m = n if self.has_scan[n - 1] else n - 1
         rows = self.rows[:n]
         steps, times = rows[:, _STEP].astype(np.int64), rows[:, _TIME].copy()
-        pos = rows[:, _POS].copy()
-        metrics = rows[:, _METRICS:_METRICS + len(METRICS)].T.copy()
-        every = _time_columns(steps, times)
-        yield entity_path("robot", root), every, rr.Points2D.columns(positions=pos)
+        pos = rows[:, _POS]
+        every = col.time_columns(steps, times)
+        yield entity_path("robot", root), every, [col.pairs(rr.Points2D.descriptor_positions(), pos)]
         prev = np.vstack([pos[:1] if self.prev is None else self.prev[None], pos[:-1]])
-        yield entity_path("path", root), every, rr.LineStrips2D.columns(strips=_segments(prev, pos))
+        yield entity_path("path", root), every, [col.segments2d(rr.LineStrips2D.descriptor_strips(), prev, pos)]
         xyz = np.column_stack([pos, self._heights(pos)])
-        yield entity_path("surface_robot", root), every, rr.Points3D.columns(positions=xyz)
-        yield entity_path(METRICS[0], root), every, rr.Scalars.columns(scalars=metrics[0].copy())
-        occ_len = self.occ_len[:n].copy()
+        yield entity_path("surface_robot", root), every, [col.triples(rr.Points3D.descriptor_positions(), xyz)]
+        metric = rr.Scalars.descriptor_scalars()
+        yield entity_path(METRICS[0], root), every, [col.scalars(metric, rows[:, _METRICS])]
+        occ_len = self.occ_len[:n]
         if occ_len.any():
             cut = np.flatnonzero(occ_len)  # only the steps that added cells
-            cells = _time_columns(steps[cut].copy(), times[cut].copy())
-            yield entity_path("occupancy", root), cells, rr.Points2D.columns(
-                positions=self.occ[:self.no].copy()).partition(occ_len[cut])
+            yield (entity_path("occupancy", root), col.time_columns(steps[cut], times[cut]),
+                   [col.pairs(rr.Points2D.descriptor_positions(), self.occ[:self.no], occ_len[cut])])
         if m == 0:
             return
-        idx = every if m == n else _time_columns(steps[:m].copy(), times[:m].copy())
+        idx = every if m == n else col.time_columns(steps[:m].copy(), times[:m].copy())
         pos = pos[:m]
         for i, name in enumerate(METRICS[1:], start=1):
-            yield entity_path(name, root), idx, rr.Scalars.columns(scalars=metrics[i, :m].copy())
-        forces = rows[:m, _FORCES].reshape(m, len(FORCES), 2)
+            yield entity_path(name, root), idx, [col.scalars(metric, rows[:m, _METRICS + i])]
+        arrows = force_arrows(rows[:m, _FORCES].reshape(-1, 2)).reshape(m, len(FORCES), 2)  # all four at once
+        origins = col.pairs(rr.Arrows2D.descriptor_origins(), pos)  # the same column for the four entities
         for i, key in enumerate(FORCES):
-            yield entity_path(key, root), idx, rr.Arrows2D.columns(origins=pos.copy(),
-                                                                   vectors=force_arrows(forces[:, i]))
+            yield entity_path(key, root), idx, [origins, col.pairs(rr.Arrows2D.descriptor_vectors(), arrows[:, i])]
         origins = np.broadcast_to(pos[:, None, :], (m, self.rays, 2))
-        rays = _segments(origins.reshape(-1, 2), self.ends[:m].reshape(-1, 2))
-        yield entity_path("scan", root), idx, rr.LineStrips2D.columns(strips=rays).partition(np.full(m, self.rays))
+        yield entity_path("scan", root), idx, [col.segments2d(rr.LineStrips2D.descriptor_strips(),
+                                                              origins.reshape(-1, 2), self.ends[:m].reshape(-1, 2),
+                                                              np.full(m, self.rays))]
         hit = self.hit[:m]
-        lens = hit.sum(axis=1).astype(np.int64)
-        hits = self.ends[:m][hit]  # a copy: the hit end points, step by step in beam order
-        yield entity_path("hits", root), idx, rr.Points2D.columns(positions=hits).partition(lens)
-
+        yield entity_path("hits", root), idx, [col.pairs(rr.Points2D.descriptor_positions(), self.ends[:m][hit],
+                                                         hit.sum(axis=1))]
 
     def _heights(self, pos: np.ndarray) -> np.ndarray:
-        """Height of the surface under each of the buffered positions (0 before the first surface)."""
+        """Height of the surface under each of the buffered positions (0 before the first surface).
+
+        The runs of surfaces of one geometry (all of them, unless the grid changed) are looked up together:
+        each position's pixel in its row's surface, in one gather from the stacked images."""
         z = np.zeros(pos.shape[0])
-        for k, (first, geometry, q) in enumerate(self.surfaces):
-            end = self.surfaces[k + 1][0] if k + 1 < len(self.surfaces) else pos.shape[0]
-            z[first:end] = geometry.heights_at(q, pos[first:end])
+        s = self.surfaces
+        k = 0
+        while k < len(s):
+            g = s[k][1]
+            e = k + 1
+            while e < len(s) and s[e][1] is g:
+                e += 1
+            first, end = s[k][0], (s[e][0] if e < len(s) else pos.shape[0])
+            which = np.searchsorted([row for row, _, _ in s[k:e]], np.arange(first, end), side="right") - 1
+            z[first:end] = g.heights_at(np.stack([q for _, _, q in s[k:e]]), pos[first:end], which)
+            k = e
         return z
 
 
-def _time_columns(steps: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:
-    return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+class FieldFrames:
+    """Field images waiting to be sent, all of one :class:`~ebapf_sim.recording.style.FieldGeometry`.
+
+    An image is quantised and its arrows are computed when it comes (while it is in the cache); the
+    surfaces and the conversion to columns are done for all the waiting images together, at
+    :meth:`batches` (stacked arrays: the same values, element by element, as one image at a time).
+
+    Args:
+        geometry: the images' sub-grids; ``u_max`` their colour range (J).
+        potential, gradient, surface: the templates of the three entities' archetypes (their constant
+            components: the image format and colour map, the arrow origins, ...).
+    """
+
+    def __init__(self, geometry: FieldGeometry, u_max: float, potential: Template, gradient: Template,
+                 surface: Template):
+        self.geometry, self.u_max = geometry, u_max
+        self._potential, self._gradient, self._surface = potential, gradient, surface
+        self._frames: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def add(self, step: int, time_s: float, row: int, image: FieldImage) -> None:
+        """An image logged at ``step``, before the step buffer's row ``row``."""
+        q = np.rint(np.clip(image.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)  # v * u_max / 255 J
+        self._frames.append((step, time_s, row, q, self.geometry.arrow_vectors(image.fx, image.fy)))
+
+    def batches(self, root: str, buffer: StepBuffer | None, with_surface: bool) -> list[Batch]:
+        """The columns of every kept image (then forgotten); each image's surface goes to ``buffer``."""
+        frames, self._frames = self._frames, []
+        if not frames:
+            return []
+        g, k = self.geometry, len(frames)
+        q = np.stack([f[3] for f in frames])
+        if buffer is not None:
+            for (_, _, row, _, _), qi in zip(frames, q, strict=True):
+                buffer.set_surface(row, g, qi)
+        index = [rr.TimeColumn("step", sequence=[f[0] for f in frames]),
+                 rr.TimeColumn("sim_time", duration=nanoseconds([f[1] for f in frames]))]
+        vectors = np.concatenate([f[4] for f in frames])
+        out = [(entity_path("potential", root), index, self._potential.columns(k, buffer=[qi.tobytes() for qi in q])),
+               (entity_path("gradient", root), index,
+                self._gradient.columns(k, vectors=(vectors, np.full(k, frames[0][4].shape[0]))))]
+        if with_surface:
+            vertices = g.surface_vertices(q)
+            lengths = np.full(k, vertices.shape[1])
+            out.append((entity_path("surface", root), index,
+                        self._surface.columns(k, vertex_positions=(vertices.reshape(-1, 3), lengths),
+                                              vertex_colors=(g.surface_colours(q), lengths))))
+        return out
 
 
-def _segments(a: np.ndarray, b: np.ndarray) -> pa.Array:
-    """Line strips ``a[i] -> b[i]`` as an arrow array (the fast path for many two-point strips)."""
-    pts = np.empty((a.shape[0], 2, 2), np.float32)
-    pts[:, 0], pts[:, 1] = a, b
-    values = rr.components.Position2DBatch(pts.reshape(-1, 2)).as_arrow_array()
-    offsets = pa.array(np.arange(0, 2 * a.shape[0] + 1, 2, dtype=np.int32))
-    return pa.ListArray.from_arrays(offsets, values, type=_STRIP_TYPE)
+class Rows:
+    """Occasional rows of one entity (events, the sources), kept until the next batch.
+
+    Args:
+        entity: the entity path.
+        template: the archetype every row logs; :meth:`add` gives the fields that change.
+        extra: more components of every row (``(name, values)``: ``rr.AnyValues`` columns), or ``None``.
+    """
+
+    def __init__(self, entity: str, template: Template, extra: str | None = None):
+        self.entity, self._template, self._extra = entity, template, extra
+        self._steps: list[int] = []
+        self._times: list[float] = []
+        self._fields: list[dict[str, Any]] = []
+
+    def __len__(self) -> int:
+        return len(self._steps)
+
+    def add(self, step: int, time_s: float, **fields: Any) -> None:
+        """One row: ``fields`` maps archetype field names to one row's value (a list for several
+        instances), and :attr:`extra`'s name to its value."""
+        self._steps.append(step)
+        self._times.append(time_s)
+        self._fields.append(fields)
+
+    def batches(self) -> list[Batch]:
+        """The kept rows as one ``send_columns`` batch (then forgotten)."""
+        if not self._steps:
+            return []
+        steps, times, fields = self._steps, self._times, self._fields
+        self._steps, self._times, self._fields = [], [], []
+        n = len(steps)
+        index = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=nanoseconds(times))]
+        given: dict[str, Any] = {}
+        for name in fields[0]:
+            if name == self._extra:
+                continue
+            values = [f[name] for f in fields]
+            if isinstance(values[0], list):  # several instances per row
+                given[name] = ([v for row in values for v in row], np.array([len(v) for v in values], np.int32))
+            else:
+                given[name] = values
+        columns = self._template.columns(n, **given)
+        if self._extra is not None:
+            columns += list(rr.AnyValues.columns(**{self._extra: [f[self._extra] for f in fields]}))
+        return [(self.entity, index, columns)]

@@ -5,7 +5,6 @@ Also the stream setup (deterministic chunking, no wall-clock timeline) and the `
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import re
@@ -19,7 +18,7 @@ import rerun as rr
 import ebapf_sim
 from ebapf_sim.fileio import UnwritablePathError, check_writable
 from ebapf_sim.recording.blueprint import build_blueprint
-from ebapf_sim.recording.buffer import BATCH_STEPS, StepBuffer
+from ebapf_sim.recording.buffer import BATCH_STEPS, FRAMES_MAX, Batch, FieldFrames, Rows, StepBuffer
 from ebapf_sim.recording.sink import FileSink, RecordingWriteError
 from ebapf_sim.recording.style import (
     C_BOUNDS,
@@ -45,7 +44,6 @@ from ebapf_sim.recording.style import (
     METRICS,
     ROOT_COLOURS,
     U_MAX_J,
-    VIRIDIS_LUT,
     FieldGeometry,
     entity_path,
     join_path,
@@ -64,19 +62,8 @@ _TERMINAL_KINDS = ("goal_reached", "timeout")
 _T_SOURCES = Template(rr.Points2D([(0.0, 0.0)], radii=0.12, colors=[C_SOURCE], draw_order=35, labels=[""]))
 _T_SOURCE_RADII = Template(rr.Ellipses2D(centers=[(0.0, 0.0)], half_sizes=[(1.0, 1.0)], line_radii=0.015,
                                          colors=[C_SOURCE], draw_order=35))
-_CLEAR_RECURSIVE = rr.Clear(recursive=True)
-
-
-@functools.cache
-def _event_template(level: str) -> Template:
-    """A ``/events`` row's TextLog at ``level`` (the text is converted per event)."""
-    return Template(rr.TextLog("", level=level))
-
-
-@functools.cache
-def _event_kind(kind: str) -> rr.AnyValues:
-    """The ``kind`` component of an event row."""
-    return rr.AnyValues(kind=kind)
+_T_CLEAR = Template(rr.Clear(recursive=True))
+_T_EVENT = Template(rr.TextLog("", level=rr.TextLogLevel.INFO))  # an event row: this, and its kind (AnyValues)
 SNAPSHOT_EVERY = 5
 """A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
 _NO_CELLS = np.zeros((0, 2))
@@ -123,8 +110,10 @@ class RerunRecorder:
     """Records one episode to a Rerun ``.rrd`` file (implements the ``Recorder`` protocol).
 
     Per-step data is buffered into preallocated numpy arrays and sent with ``send_columns`` every
-    ``batch_steps`` steps and at the end, so memory stays flat on long runs; images are logged only
-    when they change, throttled by ``field_every``.
+    ``batch_steps`` steps and at the end, so memory stays flat on long runs; images are recorded only
+    when they change, throttled by ``field_every``. Images, events and source changes wait for the
+    same batches (at most :data:`~ebapf_sim.recording.buffer.FRAMES_MAX` images): nothing is logged
+    row by row while the episode runs (see :mod:`ebapf_sim.recording.buffer`).
 
     Example:
         >>> with RerunRecorder("run.rrd") as rec:                      # doctest: +SKIP
@@ -181,7 +170,11 @@ class RerunRecorder:
         self._occ_n = 0  # occupied cells of the grid already buffered
         self.u_max = U_MAX_J if self._u_max_given is None else self._u_max_given
         self._grid = None
-        self._geom: FieldGeometry | None = None
+        self._frames: FieldFrames | None = None  # the field images not sent yet (None before the first)
+        self._events = Rows(self._p("events"), _T_EVENT, extra="kind")
+        self._sources = Rows(self._p("sources"), _T_SOURCES)
+        self._source_radii = Rows(self._p("source_radius"), _T_SOURCE_RADII)
+        self._source_clears = Rows(self._p("sources"), _T_CLEAR)
         self._last_step = -1
         self._last_time = 0.0
         self._dt = None
@@ -304,7 +297,7 @@ class RerunRecorder:
         self._last_step, self._last_time = rec.step, rec.time_s
         self._grid = rec.grid
         if rec.field is not None:
-            if self._geom is None and self._u_max_given is None:
+            if self._frames is None and self._u_max_given is None:
                 self._set_u_max(rec.field, rec.position)
             self._log_field(rec.step, rec.time_s, rec.field)
         if rec.trace.sources_changed:
@@ -456,25 +449,34 @@ class RerunRecorder:
         self._stream.set_time("step", sequence=step)
         self._stream.set_time("sim_time", duration=time_s)
 
-    def _geometry_for(self, shape: tuple[int, int], x0: float, y0: float, cell: float) -> FieldGeometry:
-        """The (cached) sub-grids of this image shape; logs the static image transforms once."""
-        g = self._geom
-        if g is not None and g.key == (shape, x0, y0, cell):
-            return g
-        g = self._geom = FieldGeometry(shape, x0, y0, cell, self.u_max)
-        t = rr.Transform3D(translation=[x0, y0, 0.0], scale=[cell, cell, 1.0])
+    def _frames_for(self, f: FieldImage) -> FieldFrames:
+        """Where images of ``f``'s shape wait (sub-grids and templates made, static transforms logged, once)."""
+        frames = self._frames
+        key = (f.u.shape, f.x0, f.y0, f.cell_m)
+        if frames is not None and frames.geometry.key == key:
+            return frames
+        if frames is not None:  # another shape (a new grid): the images of the old one go first
+            self._send(frames.batches(self.root, self._buf, self._has_surface))
+        shape, x0, y0, cell = key
+        g = FieldGeometry(shape, x0, y0, cell, self.u_max)
         s = self._stream
-        s.log(self._p("potential"), t, static=True)
-        if not FLEET_ROOT.fullmatch(self.root):  # a fleet's robots have no 3D surface
+        s.log(self._p("potential"), rr.Transform3D(translation=[x0, y0, 0.0], scale=[cell, cell, 1.0]), static=True)
+        if self._has_surface:
             s.log(self._p("surface"), rr.Mesh3D.from_fields(triangle_indices=g.triangles), static=True)
         # what the images of this shape share (format, colour range, arrow origins), converted once
         q = np.zeros(shape, np.uint8)
-        self._t_potential = Template(rr.DepthImage(q, meter=255.0 / self.u_max, colormap="viridis",
-                                                   depth_range=[0, 255], draw_order=-20))
-        self._t_gradient = Template(rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_origins))
-        self._t_surface = Template(rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
-                                                         vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
-        return g
+        potential = Template(rr.DepthImage(q, meter=255.0 / self.u_max, colormap="viridis", depth_range=[0, 255],
+                                           draw_order=-20))
+        gradient = Template(rr.Arrows2D(origins=g.arrow_origins, vectors=g.arrow_origins))
+        surface = Template(rr.Mesh3D.from_fields(vertex_positions=g.surface_vertices(q),
+                                                 vertex_colors=g.surface_colours(q)))
+        self._frames = frames = FieldFrames(g, self.u_max, potential, gradient, surface)
+        return frames
+
+    @property
+    def _has_surface(self) -> bool:
+        """Whether this recorder draws the 3D surface (a fleet's robots do not: their maps differ)."""
+        return not FLEET_ROOT.fullmatch(self.root)
 
     def _set_u_max(self, f: FieldImage, pos: np.ndarray) -> None:
         """The automatic colour range: 1.1 x the potential at the robot in the first image (>= 1 J)."""
@@ -486,49 +488,40 @@ class RerunRecorder:
         self._stream.send_property(self._prop("field"), rr.AnyValues(u_max_j=self.u_max))
 
     def _log_field(self, step: int, time_s: float, f: FieldImage) -> None:
+        """Keep the image for the next batch (sent earlier when :data:`FRAMES_MAX` are waiting)."""
         self._last_field_step = step
         self._grid_dirty = False
-        self._at(step, time_s)
-        g = self._geometry_for(f.u.shape, f.x0, f.y0, f.cell_m)
-        s = self._stream
-        q = np.rint(np.clip(f.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)
-        s.log(self._p("potential"), self._t_potential.batches(buffer=q.tobytes()))
-        s.log(self._p("gradient"), self._t_gradient.batches(vectors=g.arrow_vectors(f)))
-        self._buf.set_surface(g, q)
-        if not FLEET_ROOT.fullmatch(self.root):
-            s.log(self._p("surface"), self._t_surface.batches(vertex_positions=g.surface_vertices(q),
-                                                              vertex_colors=VIRIDIS_LUT[q[g.surface_rows].reshape(-1)]))
+        frames = self._frames_for(f)
+        frames.add(step, time_s, self._buf.n, f)
+        if len(frames) >= FRAMES_MAX:
+            self._send(frames.batches(self.root, self._buf, self._has_surface))
 
     def _known_cells(self, grid: Any, step: int, *, final: bool = False) -> np.ndarray:
         """What ``/map/occupancy`` gets at ``step``: the cells that became known (a hits-only map), or for
         a forgetting map a snapshot of every known cell, at most every :data:`SNAPSHOT_EVERY` steps (and at
-        the ``final`` pose) and only when the map changed."""
+        the ``final`` pose) and only when the map changed. A view of the grid's own array: the step buffer
+        copies it at once."""
         if not self._forget:
-            return self._new_cells(grid)
+            n = grid.n_occupied
+            if n == self._occ_n:
+                return _NO_CELLS
+            cells = grid.occupied_centers[self._occ_n:n]
+            self._occ_n = n
+            return cells
         if grid.version == self._snap_version or (not final and step - self._snap_step < SNAPSHOT_EVERY):
             return _NO_CELLS
         self._snap_step, self._snap_version = step, grid.version
-        return grid.occupied_centers.copy()
-
-    def _new_cells(self, grid: Any) -> np.ndarray:
-        """Centres of the occupied cells that became known since the last call (a copy)."""
-        n = grid.n_occupied
-        if n == self._occ_n:
-            return _NO_CELLS
-        cells = grid.occupied_centers[self._occ_n:n].copy()
-        self._occ_n = n
-        return cells
+        return grid.occupied_centers
 
     def _log_sources(self, step: int, time_s: float, sources: tuple[VirtualSource, ...]) -> None:
-        self._at(step, time_s)
-        s = self._stream
+        """The active sources (and their spawn circles), or a recursive clear when none is left."""
         if not sources:
-            s.log(self._p("sources"), _CLEAR_RECURSIVE)
+            self._source_clears.add(step, time_s)
             return
-        s.log(self._p("sources"), _T_SOURCES.batches(positions=[src.position for src in sources],
-                                                     labels=[f"source {src.ident}" for src in sources]))
-        s.log(self._p("source_radius"), _T_SOURCE_RADII.batches(
-            centers=[src.spawn_point for src in sources], half_sizes=[[src.radius_m, src.radius_m] for src in sources]))
+        self._sources.add(step, time_s, positions=[tuple(src.position) for src in sources],
+                          labels=[f"source {src.ident}" for src in sources])
+        self._source_radii.add(step, time_s, centers=[tuple(src.spawn_point) for src in sources],
+                               half_sizes=[(src.radius_m, src.radius_m) for src in sources])
 
     def _log_viz(self, step: int, time_s: float, viz: Viz) -> None:
         """Log a controller's own drawings (``ControlTrace.viz``) under ``/controller/NAME``.
@@ -558,11 +551,10 @@ class RerunRecorder:
                     self._stream.log(path, rr.TextDocument(str(value)))
 
     def _log_event(self, event: Event, time_s: float) -> None:
-        self._at(event.step, time_s)
         x, y = event.position
         text = f"{event.kind} at ({x:.2f}, {y:.2f})" + (f": {event.detail}" if event.detail else "")
-        level = _EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO)
-        self._stream.log(self._p("events"), _event_template(level).batches(text=text), _event_kind(event.kind))
+        self._events.add(event.step, time_s, text=text, level=_EVENT_LEVELS.get(event.kind, rr.TextLogLevel.INFO),
+                         kind=event.kind)
 
     def _log_final(self, result: dict[str, Any], final_events: Sequence[Event]) -> None:
         """The final events (and an interruption) and the final pose; see :meth:`end`."""
@@ -587,20 +579,30 @@ class RerunRecorder:
 
     # -- batched per-step content -----------------------------------------------------------------
     def _flush(self) -> None:
+        """Send everything waiting: the images (first: they give the rows their surface), the steps, the
+        events and the sources. Built and cleared before sending, so that an interrupt during the send
+        cannot make close() send the same rows again."""
         buf = self._buf
-        if buf is None or buf.n == 0:
-            return
-        skip = {entity_path("surface_robot", self.root)} if FLEET_ROOT.fullmatch(self.root) else set()
-        batches = list(buf.batches(self.root))  # fresh copies; cleared before sending, so an interrupt
-        buf.clear()                             # during the send cannot make close() send the batch again
-        for entity, indexes, columns in batches:
-            if entity not in skip:
-                self._stream.send_columns(entity, indexes, columns)
+        batches: list[Batch] = []
+        if self._frames is not None:
+            batches += self._frames.batches(self.root, buf, self._has_surface)
+        if buf is not None and buf.n:
+            batches += buf.batches(self.root)
+            buf.clear()
+        for rows in (self._events, self._sources, self._source_radii, self._source_clears):
+            batches += rows.batches()
+        self._send(batches)
         self._flush_movers()
         sink = self._sink
         if sink is not None and sink.error is not None:
             self._failed = True
             sink.check()
+
+    def _send(self, batches: list[Batch]) -> None:
+        skip = "" if self._has_surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
+        for entity, indexes, columns in batches:
+            if entity != skip:
+                self._stream.send_columns(entity, indexes, columns)
 
     def _flush_movers(self) -> None:
         rows, self._mover_rows = self._mover_rows, []

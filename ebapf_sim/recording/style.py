@@ -10,8 +10,6 @@ import re
 
 import numpy as np
 
-from ebapf_sim.types import FieldImage
-
 U_MAX_J = 30.0
 """Top of the potential's colour range (J) until the first field image sets it (and when the start's
 potential is not finite); higher values are clipped."""
@@ -133,25 +131,37 @@ class FieldGeometry:
         self.triangles = grid_triangles(iy.size, ix.size)
         self.z_per_level = SURFACE_HEIGHT_FRAC * max(nx, ny) * cell / 255.0  # height of one u8 level (m)
 
-    def arrow_vectors(self, f: FieldImage) -> np.ndarray:
-        """-grad U on the arrow sub-grid: length ``arrow_length * min(1, |F| / GRADIENT_REF_N)``."""
-        fx = f.fx[self.arrow_rows].reshape(-1).astype(np.float64)
-        fy = f.fy[self.arrow_rows].reshape(-1).astype(np.float64)
+    def arrow_vectors(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        """-grad U on the arrow sub-grid of images ``(fx, fy)`` (``(..., ny, nx)``; several stacked):
+        ``(..., arrows, 2)``, length ``arrow_length * min(1, |F| / GRADIENT_REF_N)``."""
+        sub = (Ellipsis, *self.arrow_rows)
+        lead = fx.shape[:-2]
+        fx = fx[sub].reshape(*lead, -1).astype(np.float64)
+        fy = fy[sub].reshape(*lead, -1).astype(np.float64)
         mag = np.hypot(fx, fy)
         k = self.arrow_length * np.minimum(1.0, mag / GRADIENT_REF_N) / np.where(mag > 0, mag, 1.0)
-        return np.column_stack([fx * k, fy * k])
+        return np.stack([fx * k, fy * k], axis=-1)
 
     def surface_vertices(self, q: np.ndarray) -> np.ndarray:
-        """Vertices ``(x, y, z)`` of the surface of a quantised potential image ``q`` (u8)."""
-        z = q[self.surface_rows].reshape(-1, 1).astype(np.float32) * np.float32(self.z_per_level)
-        return np.hstack([self.surface_xy, z])
+        """Vertices ``(..., n, 3)`` ``(x, y, z)`` of the surfaces of quantised potential images ``q`` (u8,
+        ``(..., ny, nx)``; several stacked)."""
+        lead = q.shape[:-2]
+        z = q[(Ellipsis, *self.surface_rows)].reshape(*lead, -1, 1).astype(np.float32) * np.float32(self.z_per_level)
+        return np.concatenate([np.broadcast_to(self.surface_xy, (*z.shape[:-1], 2)), z], axis=-1)
 
-    def heights_at(self, q: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        """Surface heights of the cells holding the points ``xy`` (``(n, 2)``; outside: the nearest edge cell)."""
+    def surface_colours(self, q: np.ndarray) -> np.ndarray:
+        """Colours of the surfaces' vertices of quantised images ``q``, all vertices of all images in a row, as
+        packed ``0xRRGGBBAA`` (what rerun makes of RGB u8 colours, without converting each one)."""
+        return VIRIDIS_RGBA32[q[(Ellipsis, *self.surface_rows)].reshape(-1)]
+
+    def heights_at(self, q: np.ndarray, xy: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """Surface heights of the cells holding the points ``xy`` (``(n, 2)``; outside: the nearest edge cell)
+        in the quantised image ``q``, or with ``which`` in the images ``q[which[i]]`` of a stack ``q``."""
         ny, nx = self.shape
         ix = np.clip(((xy[:, 0] - self.x0) / self.cell).astype(np.int64), 0, nx - 1)  # truncation, as int()
         iy = np.clip(((xy[:, 1] - self.y0) / self.cell).astype(np.int64), 0, ny - 1)
-        return q[iy, ix].astype(np.float64) * self.z_per_level
+        level = q[iy, ix] if which is None else q[which, iy, ix]
+        return level.astype(np.float64) * self.z_per_level
 
 
 def _cell_centres(iy: np.ndarray, ix: np.ndarray, x0: float, y0: float, cell: float) -> np.ndarray:
@@ -177,3 +187,6 @@ def viridis(t: np.ndarray) -> np.ndarray:
 
 VIRIDIS_LUT = viridis(np.arange(256) / 255.0)
 """Colour of each quantised potential level (u8 -> RGB)."""
+VIRIDIS_RGBA32 = ((VIRIDIS_LUT[:, 0].astype(np.uint32) << 24) | (VIRIDIS_LUT[:, 1].astype(np.uint32) << 16)
+                  | (VIRIDIS_LUT[:, 2].astype(np.uint32) << 8) | np.uint32(255))
+"""The same colours packed as rerun stores them (``0xRRGGBBAA``, opaque)."""

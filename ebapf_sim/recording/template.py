@@ -5,14 +5,19 @@ rerun's archetype constructors convert and validate every field on every call (0
 field by its own component batch class costs 15-60 us. A :class:`Template` keeps an archetype's
 component batches and :meth:`Template.batches` returns them with the named fields converted anew by the
 same batch classes the archetype uses, so the logged components (descriptors and arrow data) are exactly
-those of the archetype built from scratch: the same chunks, the same file.
+those of the archetype built from scratch. :meth:`Template.columns` does the same for many rows at once
+(``send_columns``): each row holds exactly what :meth:`Template.batches` would have logged for it.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+import pyarrow as pa
 import rerun as rr
+
+from ebapf_sim.recording.columns import ArrowBatch
 
 __all__ = ["Template"]
 
@@ -44,3 +49,28 @@ class Template:
             i, cls, descr = self._slot[name]
             out[i] = rr.DescribedComponentBatch(cls(value), descr)
         return out
+
+    def columns(self, rows: int, **fields: Any) -> list[rr.ComponentColumn]:
+        """The archetype's components as ``send_columns`` columns of ``rows`` rows.
+
+        Each of ``fields`` (archetype field name -> the values of all rows, one instance per row, or
+        ``(values, lengths)`` with the instances of row ``i`` the next ``lengths[i]`` values) is converted
+        once by its batch class; every other component is the template's own, repeated on every row.
+        """
+        out = []
+        for b in self._batches:
+            descr = b.component_descriptor()
+            name = descr.component.rsplit(":", 1)[-1]
+            if name in fields:
+                value = fields[name]
+                values, lengths = value if isinstance(value, tuple) else (value, None)
+                out.append(rr.ComponentColumn(descr, self._slot[name][1](values), lengths=lengths))
+            else:
+                out.append(_repeated(descr, b.as_arrow_array(), rows))
+        return out
+
+
+def _repeated(descr: Any, array: pa.Array, rows: int) -> rr.ComponentColumn:
+    """A component of ``len(array)`` instances, the same on each of ``rows`` rows."""
+    m = len(array)  # concat_arrays, not take: take would import pyarrow.compute (40 ms, once per process)
+    return rr.ComponentColumn(descr, ArrowBatch(pa.concat_arrays([array] * rows)), lengths=np.full(rows, m, np.int32))

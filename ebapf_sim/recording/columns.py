@@ -1,0 +1,80 @@
+"""``send_columns`` columns built straight from numpy arrays, for the large per-step batches.
+
+rerun's ``Archetype.columns(...)`` converts and checks every field through its component batch classes on
+every call: about 0.1 ms per entity, and 0.8 ms for the 72,000 end points of a batch's rays, most of the cost
+of a batch. The functions here build the same arrow arrays (the types are taken from those batch classes
+once, at import) from arrays the caller has already shaped: float32 positions and vectors, float64
+scalars. ``tests/test_recording_template.py`` checks that every column equals rerun's own, value and type.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+__all__ = ["ArrowBatch", "pairs", "scalars", "segments2d", "time_columns", "triples"]
+
+_PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
+_TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
+_STRIP = rr.components.LineStrip2DBatch([]).as_arrow_array().type
+
+
+class ArrowBatch:
+    """A ready arrow array where rerun expects a component batch (it only asks for ``as_arrow_array``)."""
+
+    __slots__ = ("_array",)
+
+    def __init__(self, array: pa.Array):
+        self._array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
+def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Array:
+    """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32): a copy of ``values``, or with
+    ``copy=False`` (a fresh float32 array of the caller's) the array itself."""
+    flat = (np.array(values, dtype=np.float32) if copy else values).reshape(-1)
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat), type=typ)
+
+
+def _column(descriptor: Any, array: pa.Array, lengths: np.ndarray | None) -> rr.ComponentColumn:
+    """One component column: ``array``'s instances split into rows of ``lengths`` (``None``: one per row)."""
+    if lengths is None:
+        return rr.ComponentColumn(descriptor, ArrowBatch(array))
+    offsets = np.zeros(lengths.shape[0] + 1, np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return rr.ComponentColumn(descriptor, ArrowBatch(array), offsets=offsets)
+
+
+def time_columns(steps: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:
+    """The ``step`` and ``sim_time`` index columns (``times`` in seconds)."""
+    return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+
+
+def pairs(descriptor: Any, xy: np.ndarray, lengths: np.ndarray | None = None) -> rr.ComponentColumn:
+    """2D positions or vectors ``(n, 2)`` (``Points2D:positions``, ``Arrows2D:vectors``, ...), split into rows
+    of ``lengths`` (``None``: one per row)."""
+    return _column(descriptor, _fixed(xy, _PAIR), lengths)
+
+
+def triples(descriptor: Any, xyz: np.ndarray) -> rr.ComponentColumn:
+    """3D positions ``(n, 3)``, one per row (``Points3D:positions``)."""
+    return _column(descriptor, _fixed(xyz, _TRIPLE), None)
+
+
+def scalars(descriptor: Any, values: np.ndarray) -> rr.ComponentColumn:
+    """One float64 scalar per row (``Scalars:scalars``)."""
+    return _column(descriptor, pa.array(np.array(values, dtype=np.float64)), None)  # a copy
+
+
+def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray, lengths: np.ndarray | None = None) -> rr.ComponentColumn:
+    """Two-point line strips ``a[i] -> b[i]`` (``LineStrips2D:strips``), split into rows of ``lengths``."""
+    pts = np.empty((a.shape[0], 2, 2), np.float32)
+    pts[:, 0], pts[:, 1] = a, b
+    strips = pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * a.shape[0] + 1, 2, dtype=np.int32)),
+                                      _fixed(pts, _PAIR, copy=False), type=_STRIP)
+    return _column(descriptor, strips, lengths)
