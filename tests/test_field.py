@@ -200,6 +200,15 @@ def test_subsampled_image_pixels_are_exact_samples():
         np.testing.assert_allclose([img.fx[r, k], img.fy[r, k]], s.f_total, rtol=1e-4, atol=1e-4)
 
 
+def _assert_pixels_are_samples(f, g, img, st, sources=()):
+    """Pixel ``(r, k)`` of ``img`` (every ``st``-th cell) is ``f.sample`` at that cell's centre, bit for bit."""
+    for r in range(img.u.shape[0]):
+        for k in range(img.u.shape[1]):
+            x, y = (float(v) for v in g.center(st * k, st * r))
+            s = f.sample(x, y, g, GOAL, sources)
+            assert np.array_equal([img.u[r, k], img.fx[r, k], img.fy[r, k]], np.float32([s.u, *s.f_total])), (r, k)
+
+
 @pytest.mark.parametrize("max_side", [None, 64])  # every cell; every 2nd cell
 def test_every_image_pixel_is_the_sample_at_its_cell_centre_even_at_ties(max_side):
     """On a lattice of known cells (most cell centres are equally near two or four of them) every pixel is
@@ -213,16 +222,47 @@ def test_every_image_pixel_is_the_sample_at_its_cell_centre_even_at_ties(max_sid
     f = field(source_fmax_n=4.0)
     img = f.image(g, GOAL, (src,), max_side=max_side)
     st = 1 if max_side is None else math.ceil(max(g.nx, g.ny) / max_side)
+    _assert_pixels_are_samples(f, g, img, st, (src,))
     ties = 0
     for r in range(img.u.shape[0]):
         for k in range(img.u.shape[1]):
-            x, y = (float(v) for v in g.center(st * k, st * r))
-            s = f.sample(x, y, g, GOAL, (src,))
-            expected = np.float32([s.u, *s.f_total])
-            assert np.array_equal([img.u[r, k], img.fx[r, k], img.fy[r, k]], expected), (r, k)
-            d = np.sort(np.hypot(*(g.occupied_centers - (x, y)).T))
+            d = np.sort(np.hypot(*(g.occupied_centers - g.center(st * k, st * r)).T))
             ties += d[1] - d[0] < 1e-9 and d[0] < P.rho0_m + R
     assert ties > 0.2 * img.u.size  # the lattice makes ties common
+
+
+def test_image_of_a_growing_map_is_kept_exact_cell_by_cell():
+    """A map that gains cells between images (lattice ties, several batches of cells) gives the image a fresh
+    field computes for the final map, and every pixel is still the sample at its cell centre."""
+    g = OccupancyGrid((-1.3, 0.7, 8.7, 10.7), 0.1)
+    lattice = [(g.x0 + 0.1 * (i + 0.5), g.y0 + 0.1 * (j + 0.5)) for i in range(8, 95, 4) for j in range(6, 97, 4)]
+    rng = np.random.default_rng(9)
+    f = field()
+    for part in np.array_split(rng.permutation(np.array(lattice)), 5):
+        g.mark_points(np.vstack([part, rng.uniform((-1.0, 1.0), (8.5, 10.5), size=(3, 2))]))
+        img = f.image(g, GOAL, max_side=64)
+    fresh = field().image(g, GOAL, max_side=64)
+    for a, b in ((img.u, fresh.u), (img.fx, fresh.fx), (img.fy, fresh.fy)):
+        np.testing.assert_array_equal(a, b)
+    _assert_pixels_are_samples(f, g, img, 2)
+
+
+def test_image_of_a_forgetting_map_follows_the_cells_it_clears():
+    from ebapf_sim.sensors import Scan
+
+    g = OccupancyGrid((0.0, 0.0, 6.0, 6.0), 0.1, forget=True)
+    g.mark_points(np.array([(0.05 + 0.1 * i, 3.05) for i in range(10, 50, 3)] + [(3.05, 0.05 + 0.1 * j)
+                                                                                   for j in range(5, 55, 2)]))
+    f = field()
+    before = f.image(g, GOAL).u.copy()
+    n = g.n_occupied
+    beam = Scan(origin=np.array([0.3, 3.05]), angles=np.array([0.0]), ranges=np.array([5.0]), hit=np.array([False]),
+                points=np.array([[5.3, 3.05]]))
+    g.integrate(beam)  # a beam along y = 3.05 clears the row of cells it crosses
+    assert g.removed > 0 and g.n_occupied == n - g.removed
+    img = f.image(g, GOAL)
+    assert not np.array_equal(img.u, before)
+    _assert_pixels_are_samples(f, g, img, 1)
 
 
 def test_image_follows_map_changes():

@@ -535,3 +535,25 @@ def test_steps_driven_by_an_outside_force_are_recorded(tmp_path):
                for t in totals)
     assert all(np.allclose(np.asarray(a), 0.0) for a in attractive)
     assert data.properties["result"]["outcome"] == "interrupted"
+
+
+def test_rays_and_hits_are_each_step_s_scan(tmp_path, world_of):
+    """/robot/scan holds every step's beams (robot -> end point) and /robot/scan/hits the ends that hit, in beam
+    order: what the step's observation held then (the buffer copies it at once)."""
+    seen = {}
+
+    class Keep(RerunRecorder):
+        def log_step(self, rec):
+            seen[rec.step] = (rec.position.copy(), rec.scan.points.copy(), rec.scan.hit.copy())
+            super().log_step(rec)
+
+    path = tmp_path / "rays.rrd"
+    run_episode(world_of("paper_collinear"), "ebapf", seed=0, max_steps=150, recorder=Keep(path, batch_steps=64))
+    steps, _, strips = read_component(path, "/robot/scan", "LineStrips2D:strips")
+    hit_steps, _, hits = read_component(path, "/robot/scan/hits", "Points2D:positions")
+    assert steps.tolist() == hit_steps.tolist() == sorted(seen)
+    for step, rays, ends in zip(steps.tolist(), strips, hits, strict=True):
+        pos, points, hit = seen[step]
+        want = np.stack([np.broadcast_to(pos, points.shape), points], axis=1).astype(np.float32)
+        np.testing.assert_array_equal(np.asarray(rays, np.float32), want)
+        np.testing.assert_array_equal(np.asarray(ends, np.float32).reshape(-1, 2), points[hit].astype(np.float32))

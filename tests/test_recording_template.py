@@ -1,4 +1,5 @@
-"""Templates log exactly what the archetype built from scratch would; surface heights per batch match per step."""
+"""Templates and column builders give exactly what the archetypes built from scratch would; surface heights per
+batch match per step."""
 
 from __future__ import annotations
 
@@ -57,3 +58,78 @@ def test_heights_at_matches_the_per_point_rule_inside_and_outside_the_image():
         iy = min(max(int((y - g.y0) / g.cell), 0), 5)
         want.append(float(q[iy, ix]) * g.z_per_level)
     assert g.heights_at(q, xy).tolist() == want
+
+
+def _rows(column) -> list:
+    """A send_columns column's rows, each as the arrow array one log call would have held."""
+    arr = column.as_arrow_array()
+    return [arr[i].values for i in range(len(arr))]
+
+
+def _column_rows(columns) -> dict[str, tuple[object, list]]:
+    return {c.component_descriptor().component: (c.component_descriptor(), _rows(c)) for c in columns}
+
+
+def test_template_columns_hold_on_each_row_what_batches_logs_for_it():
+    """Each row of Template.columns is what Template.batches gives for that row's fields."""
+    pts = Template(rr.Points2D([(0.0, 0.0)], radii=0.12, colors=[(230, 60, 230, 255)], draw_order=35, labels=[""]))
+    rows = [{"positions": [(1.0, 2.0)], "labels": ["source 1"]},
+            {"positions": [(3.0, 4.0), (5.0, 6.0)], "labels": ["source 2", "source 3"]}]
+    lengths = np.array([1, 2])
+    cols = pts.columns(2, positions=([p for r in rows for p in r["positions"]], lengths),
+                       labels=([s for r in rows for s in r["labels"]], lengths))
+    log = Template(rr.TextLog("", level=rr.TextLogLevel.INFO))
+    events = [{"text": "contact at (1.00, 2.00)", "level": rr.TextLogLevel.ERROR},
+              {"text": "goal_reached at (3.00, 4.00)", "level": rr.TextLogLevel.INFO}]
+    for template, columns, fields in ((pts, cols, rows),
+                                      (log, log.columns(2, text=[e["text"] for e in events],
+                                                        level=[e["level"] for e in events]), events)):
+        got = _column_rows(columns)
+        for i, row in enumerate(fields):
+            want = _logged(template.batches(**row))
+            assert list(got) == list(want)
+            for name, (descr, array) in want.items():
+                assert got[name][0] == descr, name
+                assert got[name][1][i].equals(array), (name, i)
+
+
+def test_direct_columns_equal_the_archetypes_own():
+    """recording.columns builds the same arrow arrays, of the same types, as rerun's Archetype.columns."""
+    from ebapf_sim.recording import columns as col
+
+    rng = np.random.default_rng(4)
+    xy, xyz, v = rng.normal(size=(7, 2)), rng.normal(size=(5, 3)), rng.normal(size=6)
+    lengths = np.array([3, 0, 4])
+
+    def same(got, want):
+        g, w = got.as_arrow_array(), want.as_arrow_array()
+        gd, wd = got.component_descriptor(), want.component_descriptor()
+        assert (gd.archetype, gd.component, gd.component_type) == (wd.archetype, wd.component, wd.component_type)
+        assert g.type == w.type and g.equals(w)
+
+    [want] = rr.Points2D.columns(positions=xy).partition(lengths)
+    same(col.pairs(rr.Points2D.descriptor_positions(), xy, lengths), want)
+    [want] = rr.Points2D.columns(positions=xy)
+    same(col.pairs(rr.Points2D.descriptor_positions(), xy), want)
+    arrows = {c.component_descriptor().component: c for c in rr.Arrows2D.columns(origins=xy, vectors=xy[::-1])}
+    origins, vectors = arrows["Arrows2D:origins"], arrows["Arrows2D:vectors"]
+    same(col.pairs(rr.Arrows2D.descriptor_origins(), xy), origins)
+    same(col.pairs(rr.Arrows2D.descriptor_vectors(), xy[::-1]), vectors)
+    [want] = rr.Points3D.columns(positions=xyz)
+    same(col.triples(rr.Points3D.descriptor_positions(), xyz), want)
+    [want] = rr.Scalars.columns(scalars=v)
+    same(col.scalars(rr.Scalars.descriptor_scalars(), v), want)
+    a, b = xy[:6], rng.normal(size=(6, 2))
+    strips = np.stack([a, b], axis=1)
+    [want] = rr.LineStrips2D.columns(strips=strips)
+    same(col.segments2d(rr.LineStrips2D.descriptor_strips(), a, b), want)
+    [want] = rr.LineStrips2D.columns(strips=strips).partition([2, 4])
+    same(col.segments2d(rr.LineStrips2D.descriptor_strips(), a, b, np.array([2, 4])), want)
+
+
+def test_packed_surface_colours_are_rerun_s_conversion_of_the_rgb_ones():
+    from ebapf_sim.recording.style import VIRIDIS_LUT, VIRIDIS_RGBA32
+
+    levels = np.arange(256)
+    assert rr.components.ColorBatch(VIRIDIS_RGBA32[levels]).as_arrow_array().equals(
+        rr.components.ColorBatch(VIRIDIS_LUT[levels]).as_arrow_array())
