@@ -341,7 +341,7 @@ class _KnownCells:
         state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
         if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
             ix, iy = g.cell_of(g.occupied_centers[self.cells:])
-            m = _nearest_update(self.rows, self.cols, self.n, g.x0, g.y0, g.cell_m, iy, ix, *state,
+            m = _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, iy, ix, *state,
                                 self._changed, self._mark)
         else:  # the whole map
             by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
@@ -453,14 +453,15 @@ def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np
 
 
 @njit
-def _nearest_update(rows: np.ndarray, cols: np.ndarray, n: int, gx0: float, gy0: float, cell: float,
+def _nearest_update(rows: np.ndarray, cols: np.ndarray, st: int, n: int, gx0: float, gy0: float, cell: float,
                     new_iy: np.ndarray, new_ix: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
                     bcol: np.ndarray, bx: np.ndarray, by: np.ndarray, changed: np.ndarray,
                     mark: np.ndarray) -> int:  # pragma: no cover - compiled
     """Take the new occupied cells ``(new_iy, new_ix)`` into the samples' nearest cells kept by
     :func:`_nearest_known` (the same arrays, candidates and comparison): each new cell is compared with the
-    best cell of every sample within ``n`` cells of it. Writes the samples that changed to
-    ``changed[:m]`` (each once; ``mark`` is all False on entry and on return) and returns ``m``."""
+    best cell of every sample within ``n`` cells of it. The samples are every ``st``-th row and column
+    (``rows[i] == i * st``). Writes the samples that changed to ``changed[:m]`` (each once; ``mark`` is all
+    False on entry and on return) and returns ``m``."""
     limit = n * n
     ncols = cols.shape[0]
     m = 0
@@ -468,8 +469,8 @@ def _nearest_update(rows: np.ndarray, cols: np.ndarray, n: int, gx0: float, gy0:
         ci, cj = new_iy[t], new_ix[t]
         cx = gx0 + (cj + 0.5) * cell
         cy = gy0 + (ci + 0.5) * cell
-        i0, i1 = np.searchsorted(rows, ci - n), np.searchsorted(rows, ci + n, side="right")
-        j0, j1 = np.searchsorted(cols, cj - n), np.searchsorted(cols, cj + n, side="right")
+        i0, i1 = max(-((n - ci) // st), 0), min((ci + n) // st + 1, rows.shape[0])  # rows ci - n .. ci + n
+        j0, j1 = max(-((n - cj) // st), 0), min((cj + n) // st + 1, ncols)
         for i in range(i0, i1):
             dy = rows[i] - ci
             y = gy0 + (rows[i] + 0.5) * cell
@@ -502,23 +503,28 @@ def _column_distances(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows:
     far = n + 1
     up = np.empty((rows.shape[0], w), np.int64)  # rows outside the crop are left unset
     down = np.empty((rows.shape[0], w), np.int64)
-    g = np.full(w, far, np.int64)
+    g = np.empty(w, np.int64)  # the running distance of each column (element loops: quicker to compile)
+    for c in range(w):
+        g[c] = far
     i = 0
     for r in range(h):  # downwards: the distance to the nearest occupied cell above, per column
         for c in range(w):
             g[c] = 0 if occ[y0 + r, x0 + c] else min(g[c] + 1, far)
         while i < rows.shape[0] and rows[i] <= y0 + r:
             if rows[i] == y0 + r:
-                up[i] = g
+                for c in range(w):
+                    up[i, c] = g[c]
             i += 1
-    g[:] = far
+    for c in range(w):
+        g[c] = far
     i = rows.shape[0] - 1
     for r in range(h - 1, -1, -1):  # upwards: the nearest one below
         for c in range(w):
             g[c] = 0 if occ[y0 + r, x0 + c] else min(g[c] + 1, far)
         while i >= 0 and rows[i] >= y0 + r:
             if rows[i] == y0 + r:
-                down[i] = g
+                for c in range(w):
+                    down[i, c] = g[c]
             i -= 1
     return up, down
 
