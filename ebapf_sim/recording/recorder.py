@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,9 @@ _T_SOURCE_RADII = Template(rr.Ellipses2D(centers=[(0.0, 0.0)], half_sizes=[(1.0,
                                          colors=[C_SOURCE], draw_order=35))
 _T_CLEAR = Template(rr.Clear(recursive=True))
 _T_EVENT = Template(rr.TextLog("", level=rr.TextLogLevel.INFO))  # an event row: this, and its kind (AnyValues)
+_Y_UP = rr.Transform3D(scale=[1.0, -1.0, 1.0])  # logged static on the 2D view's top entities: the world y-up
+_WORLDS: OrderedDict[int, tuple[Any, tuple[float, ...], str]] = OrderedDict()
+_WORLDS_KEPT = 4
 SNAPSHOT_EVERY = 5
 """A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
 _NO_CELLS = np.zeros((0, 2))
@@ -242,7 +246,7 @@ class RerunRecorder:
         self._cell = params.get("cell_m")
         if self.recording_id is None:
             self.recording_id = default_recording_id(world.name, controller, seed)
-        self._view = world.free_bounds()  # the view frames the free space (a ROS map's unknown border is not)
+        self._view = _world_facts(world)[0]  # the view frames the free space (a ROS map's unknown border is not)
         self._forget = bool(meta.get("forget", False))
         member = bool(FLEET_ROOT.fullmatch(self.root))
         fleet = ([join_path(self.root, f"robots/{k}").lstrip("/") for k in range(len(world.agents))]
@@ -383,7 +387,7 @@ class RerunRecorder:
                "version": ebapf_sim.__version__, "rerun_version": rr.__version__,
                "recording_id": self.recording_id, "entity_root": self.root, "field_every": self.field_every,
                "u_max": self._u_max_given or 0.0, "force_m_per_n": FORCE_M_PER_N, "force_max_m": FORCE_MAX_M}
-        run["world_toml"] = world.to_toml()
+        run["world_toml"] = _world_facts(world)[1]
         s.send_property(self._prop("run"), rr.AnyValues(**_plain(run)))
         if params:
             s.send_property(self._prop("params"), rr.AnyValues(**_plain(params)))
@@ -402,7 +406,7 @@ class RerunRecorder:
         else:
             tops = [join_path(self.root, t) for t in FLIPPED]
         for top in tops:
-            s.log(top, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+            s.log(top, _Y_UP, static=True)
         if scene:
             s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
                                                 radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
@@ -704,6 +708,22 @@ def _new_stream(recording_id: str) -> rr.RecordingStream:
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=config)
     stream.set_log_time_enabled(False)
     return stream
+
+
+def _world_facts(world: Any) -> tuple[tuple[float, ...], str]:
+    """``(world.free_bounds(), world.to_toml())``, remembered for the last few worlds recorded in this process.
+
+    A few milliseconds each for a world of 50 obstacles, more for an imported map; ``ebapf compare``, a recorded
+    sweep or a Gym environment that records each reset record the same world again. A world is frozen, so the
+    entry of the very same object (an identity check, not equality) is always right.
+    """
+    kept = _WORLDS.get(id(world))
+    if kept is None or kept[0] is not world:
+        kept = _WORLDS[id(world)] = (world, tuple(world.free_bounds()), world.to_toml())
+        while len(_WORLDS) > _WORLDS_KEPT:
+            _WORLDS.popitem(last=False)
+    _WORLDS.move_to_end(id(world))
+    return kept[1], kept[2]
 
 
 def _slug(text: str) -> str:

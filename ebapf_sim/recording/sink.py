@@ -63,6 +63,10 @@ class FileSink:
             return
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_CLOEXEC", 0), 0o644)
         self._read, self._write_end = os.pipe()
+        with contextlib.suppress(OSError, AttributeError):  # room for rerun's writes while the thread syncs
+            import fcntl  # POSIX only, as the pipe itself
+
+            fcntl.fcntl(self._write_end, fcntl.F_SETPIPE_SZ, SYNC_BYTES)
         self._thread = threading.Thread(target=self._pump, name=f"rrd-writer {self.path.name}", daemon=True)
         self._thread.start()
 
