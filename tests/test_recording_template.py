@@ -123,8 +123,10 @@ def test_direct_columns_equal_the_archetypes_own():
     strips = np.stack([a, b], axis=1)
     [want] = rr.LineStrips2D.columns(strips=strips)
     same(col.segments2d(rr.LineStrips2D.descriptor_strips(), a, b), want)
-    [want] = rr.LineStrips2D.columns(strips=strips).partition([2, 4])
-    same(col.segments2d(rr.LineStrips2D.descriptor_strips(), a, b, np.array([2, 4])), want)
+    origins, ends = rng.normal(size=(3, 2)), rng.normal(size=(3, 4, 2))
+    beams = np.stack([np.broadcast_to(origins[:, None], ends.shape), ends], axis=2).reshape(-1, 2, 2)
+    [want] = rr.LineStrips2D.columns(strips=beams).partition([4, 4, 4])
+    same(col.rays2d(rr.LineStrips2D.descriptor_strips(), origins, ends), want)
 
 
 def test_packed_surface_colours_are_rerun_s_conversion_of_the_rgb_ones():

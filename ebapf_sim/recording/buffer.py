@@ -59,7 +59,7 @@ class StepBuffer:
     def __init__(self, capacity: int, rays: int):
         self.cap, self.rays = capacity, rays
         self.rows = np.full((capacity, _NCOL), np.nan, np.float64)
-        self.ends = np.zeros((capacity, rays, 2), np.float64)
+        self.ends = np.zeros((capacity, rays, 2), np.float32)  # rerun stores points as float32
         self.hit = np.zeros((capacity, rays), bool)
         self.occ = np.zeros((capacity * rays, 2), np.float64)  # newly known occupied cells (at most one per beam)
         self.occ_len = np.zeros(capacity, np.int64)  # cells added at each row (0 unless written)
@@ -167,13 +167,10 @@ class StepBuffer:
         origins = col.pairs(rr.Arrows2D.descriptor_origins(), pos)  # the same column for the four entities
         for i, key in enumerate(FORCES):
             yield entity_path(key, root), idx, [origins, col.pairs(rr.Arrows2D.descriptor_vectors(), arrows[:, i])]
-        origins = np.broadcast_to(pos[:, None, :], (m, self.rays, 2))
-        yield entity_path("scan", root), idx, [col.segments2d(rr.LineStrips2D.descriptor_strips(),
-                                                              origins.reshape(-1, 2), self.ends[:m].reshape(-1, 2),
-                                                              np.full(m, self.rays))]
+        yield entity_path("scan", root), idx, [col.rays2d(rr.LineStrips2D.descriptor_strips(), pos, self.ends[:m])]
         hit = self.hit[:m]
-        yield entity_path("hits", root), idx, [col.pairs(rr.Points2D.descriptor_positions(), self.ends[:m][hit],
-                                                         hit.sum(axis=1))]
+        hits = col.units(self.ends[:m])[hit].view(np.float32).reshape(-1, 2)  # a copy: the hit ends, in beam order
+        yield entity_path("hits", root), idx, [col.pairs(rr.Points2D.descriptor_positions(), hits, hit.sum(axis=1))]
 
     def _heights(self, pos: np.ndarray) -> np.ndarray:
         """Height of the surface under each of the buffered positions (0 before the first surface).

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "pairs", "scalars", "segments2d", "time_columns", "triples"]
+__all__ = ["ArrowBatch", "pairs", "rays2d", "scalars", "segments2d", "time_columns", "triples", "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
@@ -71,10 +71,34 @@ def scalars(descriptor: Any, values: np.ndarray) -> rr.ComponentColumn:
     return _column(descriptor, pa.array(np.array(values, dtype=np.float64)), None)  # a copy
 
 
-def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray, lengths: np.ndarray | None = None) -> rr.ComponentColumn:
-    """Two-point line strips ``a[i] -> b[i]`` (``LineStrips2D:strips``), split into rows of ``lengths``."""
+def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> rr.ComponentColumn:
+    """Two-point line strips ``a[i] -> b[i]``, one per row (``LineStrips2D:strips``)."""
     pts = np.empty((a.shape[0], 2, 2), np.float32)
     pts[:, 0], pts[:, 1] = a, b
-    strips = pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * a.shape[0] + 1, 2, dtype=np.int32)),
-                                      _fixed(pts, _PAIR, copy=False), type=_STRIP)
-    return _column(descriptor, strips, lengths)
+    return _column(descriptor, _strips(pts), None)
+
+
+def units(points: np.ndarray) -> np.ndarray:
+    """float32 points ``(..., 2)`` (C-contiguous) viewed as one 8-byte unit each ``(...)``, and back with
+    ``.view(np.float32)``: a bit copy, no conversion. numpy moves arrays whose last axis holds 2 elements
+    5-10x slower than whole units, and a batch has 72,000 beam end points to copy and pick from."""
+    return points.view(np.uint64)[..., 0]
+
+
+def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> rr.ComponentColumn:
+    """Row ``i`` holds the two-point strips ``origins[i] -> ends[i, k]`` (``(n, 2)``, and ``(n, rays, 2)``
+    float32): each step's beams (``LineStrips2D:strips``)."""
+    n, rays = ends.shape[:2]
+    pts = np.empty((n, rays, 2), np.uint64)  # (start, end) of each beam, as units
+    pts[:, :, 0] = units(np.ascontiguousarray(origins, dtype=np.float32))[:, None]
+    pts[:, :, 1] = units(np.ascontiguousarray(ends, dtype=np.float32))
+    offsets = np.arange(0, n * rays + 1, rays, dtype=np.int32)
+    return rr.ComponentColumn(descriptor, ArrowBatch(_strips(pts.view(np.float32).reshape(-1, 2, 2))),
+                              offsets=offsets)
+
+
+def _strips(pts: np.ndarray) -> pa.Array:
+    """Two-point strips from their points ``(m, 2, 2)`` (a fresh float32 array: used as it is)."""
+    m = pts.shape[0]
+    return pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * m + 1, 2, dtype=np.int32)),
+                                    _fixed(pts.reshape(-1, 2), _PAIR, copy=False), type=_STRIP)

@@ -128,6 +128,7 @@ class FieldGeometry:
         self.surface_rows = (slice(None, None, st), slice(None, None, st))
         iy, ix = np.arange(0, ny, st), np.arange(0, nx, st)
         self.surface_xy = _cell_centres(iy, ix, x0, y0, cell).astype(np.float32)
+        self._flat_surface = np.column_stack([self.surface_xy, np.zeros(self.surface_xy.shape[0], np.float32)])
         self.triangles = grid_triangles(iy.size, ix.size)
         self.z_per_level = SURFACE_HEIGHT_FRAC * max(nx, ny) * cell / 255.0  # height of one u8 level (m)
 
@@ -146,8 +147,10 @@ class FieldGeometry:
         """Vertices ``(..., n, 3)`` ``(x, y, z)`` of the surfaces of quantised potential images ``q`` (u8,
         ``(..., ny, nx)``; several stacked)."""
         lead = q.shape[:-2]
-        z = q[(Ellipsis, *self.surface_rows)].reshape(*lead, -1, 1).astype(np.float32) * np.float32(self.z_per_level)
-        return np.concatenate([np.broadcast_to(self.surface_xy, (*z.shape[:-1], 2)), z], axis=-1)
+        z = q[(Ellipsis, *self.surface_rows)].reshape(*lead, -1).astype(np.float32) * np.float32(self.z_per_level)
+        out = np.tile(self._flat_surface, (*lead, 1, 1))  # whole (x, y, 0) blocks: quicker than joining columns
+        out[..., 2] = z
+        return out
 
     def surface_colours(self, q: np.ndarray) -> np.ndarray:
         """Colours of the surfaces' vertices of quantised images ``q``, all vertices of all images in a row, as
