@@ -153,7 +153,6 @@ class PotentialField:
         self.radius = float(robot_radius_m)
         self.source_fmax_n = float(source_fmax_n)
         self._search_m = params.rho0_m + self.radius
-        self._sum_of: tuple[np.ndarray, ...] | None = None  # the attraction images self._sum was made with
 
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
@@ -233,24 +232,31 @@ class PotentialField:
         known = self._attraction_image(grid, goal, rows_f, cols_f)
         if grid.n_occupied:
             known = self._known_image(grid, known, rows_f, cols_f, st)
-        u, fx, fy = (a.copy() for a in known) if sources else known  # the cached images are not changed below
+        out = [a.astype(np.float32) for a in known]  # (the cached images are not changed)
+        boxes = []  # the samples each source reaches: rows r0:r1, columns k0:k1
         for s in sources:
             reach = s.influence_m + self.radius
             k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
             k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, cols_f.shape[0])
             r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
             r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, rows_f.shape[0])
-            if k0 >= k1 or r0 >= r1:
-                continue
-            rr, kk = np.mgrid[r0:r1, k0:k1]
-            rr, kk = rr.ravel(), kk.ravel()
-            ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
-            oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
-            rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, p.rho_min_m)
-            self._add_radial(u, fx, fy, rr, kk, ox, oy, s.gain, s.influence_m, rho_c)
+            if k0 < k1 and r0 < r1:
+                boxes.append((s, r0, r1, k0, k1))
+        if boxes:  # add the sources in float64 where any reaches, then round those pixels again
+            br0, br1 = min(b[1] for b in boxes), max(b[2] for b in boxes)
+            bk0, bk1 = min(b[3] for b in boxes), max(b[4] for b in boxes)
+            u, fx, fy = (a[br0:br1, bk0:bk1].copy() for a in known)
+            for s, r0, r1, k0, k1 in boxes:
+                rr, kk = np.mgrid[r0:r1, k0:k1]
+                rr, kk = rr.ravel(), kk.ravel()
+                ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
+                oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
+                rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, p.rho_min_m)
+                self._add_radial(u, fx, fy, rr - br0, kk - bk0, ox, oy, s.gain, s.influence_m, rho_c)
+            for image, part in zip(out, (u, fx, fy), strict=True):
+                image[br0:br1, bk0:bk1] = part  # float64 -> float32, as astype rounds
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
-        return FieldImage(u=u.astype(np.float32), fx=fx.astype(np.float32), fy=fy.astype(np.float32),
-                          x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
+        return FieldImage(u=out[0], fx=out[1], fy=out[2], x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
 
     def _known_image(self, grid: OccupancyGrid, att: tuple[np.ndarray, ...], rows_f: np.ndarray,
                      cols_f: np.ndarray, st: int) -> tuple[np.ndarray, ...]:
@@ -260,11 +266,7 @@ class PotentialField:
         if known is None or known.grid is not grid or known.st != st:
             p = self.params
             known = self._known = _KnownCells(grid, rows_f, cols_f, st, self.radius, p.kr, p.rho0_m, p.rho_min_m)
-        if known.update() or self._sum_of is not att:  # the repulsion or the attraction changed
-            rep = known.images
-            self._sum = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])
-            self._sum_of = att
-        return self._sum
+        return known.total(att)
 
     def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                     ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
@@ -330,14 +332,29 @@ class _KnownCells:
         self._changed = np.empty(size, np.int64)  # scratch: the samples an update changed
         self._mark = np.zeros(size, bool)
         self.images = (np.zeros(shape), np.zeros(shape), np.zeros(shape))  # U_rep, Fx, Fy
+        self._total: tuple[np.ndarray, ...] = ()  # the attraction _att plus images
+        self._att: tuple[np.ndarray, ...] | None = None
         self.version = -1
         self.cells = 0  # the grid's occupied cells taken in (hits-only: a prefix of occupied_centers)
 
-    def update(self) -> bool:
-        """Follow the grid to its current map; whether anything changed."""
+    def total(self, att: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """``(U, Fx, Fy)``: the attraction images ``att`` plus the known cells' repulsion of the grid's current
+        map, added anew only where the repulsion changed (all of it for another attraction)."""
+        changed = self.update()
+        if att is not self._att or changed is None:
+            self._total = tuple(a + r for a, r in zip(att, self.images, strict=True))
+            self._att = att
+        elif changed.shape[0]:
+            for total, a, r in zip(self._total, att, self.images, strict=True):
+                total.reshape(-1)[changed] = a.reshape(-1)[changed] + r.reshape(-1)[changed]
+        return self._total
+
+    def update(self) -> np.ndarray | None:
+        """Follow the grid to its current map; the samples whose repulsion changed (flat indices; ``None``:
+        maybe any, the map was taken in whole)."""
         g = self.grid
         if g.version == self.version:
-            return False
+            return self._changed[:0]
         state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
         if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
             ix, iy = g.cell_of(g.occupied_centers[self.cells:])
@@ -352,9 +369,11 @@ class _KnownCells:
                 image[:] = 0.0
             m = _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, *state,
                                self._changed)
-        self._repulsion_at(self._changed[:m])
+        changed = self._changed[:m].copy()
+        self._repulsion_at(changed)
+        whole = self.version < 0 or g.forget
         self.version, self.cells = g.version, g.n_occupied
-        return True
+        return None if whole else changed
 
     def _repulsion_at(self, at: np.ndarray) -> None:
         """The Khatib term at the samples ``at`` (flat indices), from their nearest cells."""

@@ -64,15 +64,11 @@ class StepBuffer:
         self.occ = np.zeros((capacity * rays, 2), np.float64)  # newly known occupied cells (at most one per beam)
         self.occ_len = np.zeros(capacity, np.int64)  # cells added at each row (0 unless written)
         self.no = 0
-        self.has_scan = np.zeros(capacity, bool)
+        self.final_pose = False  # the last row is a final pose (append_pose): only the pose, path and distance
         self.n = 0
         self.prev: np.ndarray | None = None  # the last position of the previous batch
         # (first row, geometry, quantised potential) of each surface the rows were logged under
         self.surfaces: list[tuple[int, FieldGeometry, np.ndarray]] = []
-
-    @property
-    def full(self) -> bool:
-        return self.n >= self.cap
 
     def set_surface(self, row: int, geometry: FieldGeometry, q: np.ndarray) -> None:
         """The potential surface (quantised image ``q``) under the rows from ``row`` on."""
@@ -90,7 +86,6 @@ class StepBuffer:
         scan = rec.scan
         self.ends[k] = scan.points
         self.hit[k] = scan.hit
-        self.has_scan[k] = True
         if new_cells.shape[0]:
             self._add_cells(k, new_cells)
         self.n = k + 1
@@ -106,7 +101,7 @@ class StepBuffer:
     def append_pose(self, step: int, time_s: float, pos: np.ndarray, dist: float,
                     new_cells: np.ndarray | None = None) -> None:
         """A row with only the pose, the distance to the goal and the cells seen there (the final state)."""
-        if self.full:
+        if self.n >= self.cap:
             raise RuntimeError("flush before append_pose")
         k = self.n
         row = self.rows[k]
@@ -115,7 +110,7 @@ class StepBuffer:
         row[_METRICS] = dist
         if new_cells is not None and new_cells.shape[0]:
             self._add_cells(k, new_cells)
-        self.has_scan[k] = False
+        self.final_pose = True
         self.n = k + 1
 
     def last_position(self) -> tuple[float, float]:
@@ -127,6 +122,7 @@ class StepBuffer:
             self.prev = self.rows[self.n - 1, _POS].copy()
         self.occ_len[:self.n] = 0
         self.n = 0
+        self.final_pose = False
         self.no = 0
         if self.surfaces:  # the next batch starts under the last surface
             self.surfaces = [(0, *self.surfaces[-1][1:])]
@@ -140,7 +136,7 @@ class StepBuffer:
         the path and the distance to the goal, so the other entities get one row fewer.
         """
         n = self.n
-        m = n if self.has_scan[n - 1] else n - 1
+        m = n - 1 if self.final_pose else n
         rows = self.rows[:n]
         steps, times = rows[:, _STEP].astype(np.int64), rows[:, _TIME].copy()
         pos = rows[:, _POS]

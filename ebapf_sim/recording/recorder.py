@@ -291,28 +291,31 @@ class RerunRecorder:
         return self._members[k]
 
     def log_step(self, rec: StepRecord) -> None:
-        """Buffer one step; log events, sources and images right away when there are any."""
-        if not self._begun or self._closed:
-            raise RuntimeError("log_step before begin() or after close()")
-        if self._members:
-            raise RuntimeError("a [[robots]] world's steps go to recorder.robot(k)")
+        """Buffer one step, and its image, events and source changes if it has any (all sent per batch)."""
+        buf = self._buf
+        if buf is None or self._closed:  # a fleet's own recorder has no buffer: its robots' recorders do
+            raise RuntimeError("log_step before begin() or after close()" if not self._members
+                               else "a [[robots]] world's steps go to recorder.robot(k)")
         if self._logs_movers and rec.movers is not None:
             self._mover_rows.append((rec.step, rec.time_s, rec.movers.copy()))
         self._last_step, self._last_time = rec.step, rec.time_s
-        self._grid = rec.grid
+        self._grid = grid = rec.grid
         if rec.field is not None:
             if self._frames is None and self._u_max_given is None:
                 self._set_u_max(rec.field, rec.position)
             self._log_field(rec.step, rec.time_s, rec.field)
-        if rec.trace.sources_changed:
-            self._log_sources(rec.step, rec.time_s, rec.trace.sources)
-        for event in rec.trace.events:
+        trace = rec.trace
+        if trace.sources_changed:
+            self._log_sources(rec.step, rec.time_s, trace.sources)
+        for event in trace.events:
             self._log_event(event, rec.time_s)
-        if rec.trace.viz is not None:
-            self._log_viz(rec.step, rec.time_s, rec.trace.viz)
-        assert self._buf is not None
-        self._buf.append(rec, self._known_cells(rec.grid, rec.step))
-        if self._buf.full:
+        if trace.viz is not None:
+            self._log_viz(rec.step, rec.time_s, trace.viz)
+        if self._forget or grid.n_occupied != self._occ_n:  # (the common case, no new cell, without a call)
+            buf.append(rec, self._known_cells(grid, rec.step))
+        else:
+            buf.append(rec, _NO_CELLS)
+        if buf.n == buf.cap:
             self._flush()
 
     def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None:
