@@ -1,7 +1,9 @@
 """Rerun recordings of episodes (``.rrd`` files): the only package that imports rerun.
 
 Modules: :mod:`~ebapf_sim.recording.recorder` (the writers, stream setup, path check),
-:mod:`~ebapf_sim.recording.buffer` (per-step columns), :mod:`~ebapf_sim.recording.blueprint`
+:mod:`~ebapf_sim.recording.buffer` (what waits for the next batch: steps, images, events, sources),
+:mod:`~ebapf_sim.recording.columns` and :mod:`~ebapf_sim.recording.template` (building the ``send_columns``
+columns), :mod:`~ebapf_sim.recording.blueprint`
 (the viewer layout), :mod:`~ebapf_sim.recording.style` (entity paths, colours, scales, field
 sub-grids) and :mod:`~ebapf_sim.recording.reader` (reading files back). Everything public is
 importable from here.
@@ -78,8 +80,10 @@ image, metrics, sources, controller drawings and events below it, no 3D surface,
 at ``steps-1``.
 
 Sizes: about 1.2 KB per step with 36 rays, plus about 50 KB per field image (5,000 steps of
-``u_trap`` with EB-APF: 6 MB). Everything is streamed: per-step data leaves memory every
-:data:`BATCH_STEPS` steps.
+``u_trap`` with EB-APF: 6 MB). Everything is streamed: per-step data, and the images, events and source
+changes of those steps, leave memory every :data:`BATCH_STEPS` steps (as ``send_columns`` chunks, each row
+what logging it alone would have held), images also when
+:data:`~ebapf_sim.recording.buffer.FRAMES_MAX` are waiting.
 
 Images: cell ``(iy, ix)`` of a field or of the grid is pixel (row ``iy``, column ``ix``); the
 image's own ``Transform3D(translation=[x0, y0, 0], scale=[cell, cell, 1])`` puts it over

@@ -246,7 +246,8 @@ class Rows:
     Args:
         entity: the entity path.
         template: the archetype every row logs; :meth:`add` gives the fields that change.
-        extra: more components of every row (``(name, values)``: ``rr.AnyValues`` columns), or ``None``.
+        extra: the name of one more component every row has, outside the archetype (an ``rr.AnyValues``
+            component: the events' ``kind``), or ``None``.
     """
 
     def __init__(self, entity: str, template: Template, extra: str | None = None):
@@ -259,8 +260,9 @@ class Rows:
         return len(self._steps)
 
     def add(self, step: int, time_s: float, **fields: Any) -> None:
-        """One row: ``fields`` maps archetype field names to one row's value (a list for several
-        instances), and :attr:`extra`'s name to its value."""
+        """One row: ``fields`` maps archetype field names to this row's value (a list when the row has
+        several instances: the sources), and the ``extra`` component's name to its value. Every row of
+        one entity gives the same fields."""
         self._steps.append(step)
         self._times.append(time_s)
         self._fields.append(fields)
