@@ -129,6 +129,18 @@ def test_direct_columns_equal_the_archetypes_own():
     same(col.rays2d(rr.LineStrips2D.descriptor_strips(), origins, ends), want)
 
 
+def test_polylines_equal_the_archetypes_strips():
+    from ebapf_sim.recording import columns as col
+
+    rng = np.random.default_rng(5)
+    lines = [rng.normal(size=(k, 2)) for k in (4, 7, 2)]
+    [want] = [b for b in rr.LineStrips2D(lines).as_component_batches()
+              if b.component_descriptor().component == "LineStrips2D:strips"]
+    got = col.polylines2d(rr.LineStrips2D.descriptor_strips(), lines)
+    assert got.component_descriptor() == want.component_descriptor()
+    assert got.as_arrow_array().equals(want.as_arrow_array())
+
+
 def test_packed_surface_colours_are_rerun_s_conversion_of_the_rgb_ones():
     from ebapf_sim.recording.style import VIRIDIS_LUT, VIRIDIS_RGBA32
 

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "pairs", "rays2d", "scalars", "segments2d", "time_columns", "triples", "units"]
+__all__ = ["ArrowBatch", "pairs", "polylines2d", "rays2d", "scalars", "segments2d", "time_columns", "triples", "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
@@ -95,6 +95,17 @@ def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> rr.Compone
     offsets = np.arange(0, n * rays + 1, rays, dtype=np.int32)
     return rr.ComponentColumn(descriptor, ArrowBatch(_strips(pts.view(np.float32).reshape(-1, 2, 2))),
                               offsets=offsets)
+
+
+def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedComponentBatch:
+    """Line strips of any lengths (``(k_i, 2)`` each), as one component batch (``LineStrips2D:strips``): the
+    obstacles' outlines, logged once, without converting each polygon (0.7 ms for 50 of them)."""
+    lengths = np.array([len(line) for line in lines], np.int32)
+    offsets = np.zeros(lengths.shape[0] + 1, np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    values = np.concatenate(lines) if lines else np.zeros((0, 2))
+    strips = pa.ListArray.from_arrays(pa.array(offsets), _fixed(values, _PAIR), type=_STRIP)
+    return rr.DescribedComponentBatch(ArrowBatch(strips), descriptor)
 
 
 def _strips(pts: np.ndarray) -> pa.Array:

@@ -18,6 +18,7 @@ import rerun as rr
 
 import ebapf_sim
 from ebapf_sim.fileio import UnwritablePathError, check_writable
+from ebapf_sim.recording import columns as col
 from ebapf_sim.recording.blueprint import build_blueprint
 from ebapf_sim.recording.buffer import BATCH_STEPS, FRAMES_MAX, Batch, FieldFrames, Rows, StepBuffer
 from ebapf_sim.recording.sink import FileSink, RecordingWriteError
@@ -415,7 +416,8 @@ class RerunRecorder:
                                                 radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
             polys = [np.vstack([np.asarray(ring, float), np.asarray(ring[:1], float)])
                      for o in world.obstacles for ring in o.rings]  # outer rings, then holes
-            s.log(p("obstacles"), rr.LineStrips2D(polys, radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
+            s.log(p("obstacles"), [col.polylines2d(rr.LineStrips2D.descriptor_strips(), polys)],
+                  rr.LineStrips2D.from_fields(radii=lw, colors=[C_OBSTACLE], draw_order=10), static=True)
             for m, mover in enumerate(world.movers):  # the outline about its reference point, moved every step
                 ring = mover.outline((0.0, 0.0))
                 s.log(f"{p('movers')}/{m}", rr.LineStrips2D([np.vstack([ring, ring[:1]])], radii=1.5 * lw,
