@@ -27,7 +27,7 @@ BATCH_STEPS = 1000
 """Steps buffered before they are sent with ``send_columns`` (fewer, larger chunks keep the file's
 footer index, which rerun holds in memory until the file is closed, small)."""
 FRAMES_MAX = 32
-"""Field images kept at most before they are sent (each holds three float32 images)."""
+"""Field images kept at most before they are sent (each holds a copy of its potential: 64 KB at 128 x 128)."""
 
 # the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics
 _STEP, _TIME, _POS = 0, 1, slice(2, 4)
@@ -191,9 +191,10 @@ class StepBuffer:
 class FieldFrames:
     """Field images waiting to be sent, all of one :class:`~ebapf_sim.recording.style.FieldGeometry`.
 
-    An image is quantised and its arrows are computed when it comes (while it is in the cache); the
-    surfaces and the conversion to columns are done for all the waiting images together, at
-    :meth:`batches` (stacked arrays: the same values, element by element, as one image at a time).
+    An image costs two copies when it comes (the potential, and the force at the arrow sub-grid); the
+    quantisation, the arrows, the surfaces and the conversion to columns are done for all the waiting
+    images together, at :meth:`batches` (stacked arrays: the same values, element by element, as one image
+    at a time).
 
     Args:
         geometry: the images' sub-grids; ``u_max`` their colour range (J).
@@ -205,15 +206,16 @@ class FieldFrames:
                  surface: Template):
         self.geometry, self.u_max = geometry, u_max
         self._potential, self._gradient, self._surface = potential, gradient, surface
-        self._frames: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []
+        self._frames: list[tuple[int, float, int, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def __len__(self) -> int:
         return len(self._frames)
 
     def add(self, step: int, time_s: float, row: int, image: FieldImage) -> None:
-        """An image logged at ``step``, before the step buffer's row ``row``."""
-        q = np.rint(np.clip(image.u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)  # v * u_max / 255 J
-        self._frames.append((step, time_s, row, q, self.geometry.arrow_vectors(image.fx, image.fy)))
+        """An image logged at ``step``, before the step buffer's row ``row`` (copies: the image is the
+        controller's)."""
+        g = self.geometry
+        self._frames.append((step, time_s, row, image.u.copy(), g.arrow_samples(image.fx), g.arrow_samples(image.fy)))
 
     def batches(self, root: str, buffer: StepBuffer | None, with_surface: bool) -> list[Batch]:
         """The columns of every kept image (then forgotten); each image's surface goes to ``buffer``."""
@@ -221,16 +223,17 @@ class FieldFrames:
         if not frames:
             return []
         g, k = self.geometry, len(frames)
-        q = np.stack([f[3] for f in frames])
+        u = np.stack([f[3] for f in frames])
+        q = np.rint(np.clip(u, 0.0, self.u_max) * (255.0 / self.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
         if buffer is not None:
-            for (_, _, row, _, _), qi in zip(frames, q, strict=True):
+            for (_, _, row, *_), qi in zip(frames, q, strict=True):
                 buffer.set_surface(row, g, qi)
+        vectors = g.arrow_vectors(np.stack([f[4] for f in frames]), np.stack([f[5] for f in frames]))
         index = [rr.TimeColumn("step", sequence=[f[0] for f in frames]),
                  rr.TimeColumn("sim_time", duration=nanoseconds([f[1] for f in frames]))]
-        vectors = np.concatenate([f[4] for f in frames])
         out = [(entity_path("potential", root), index, self._potential.columns(k, buffer=[qi.tobytes() for qi in q])),
                (entity_path("gradient", root), index,
-                self._gradient.columns(k, vectors=(vectors, np.full(k, frames[0][4].shape[0]))))]
+                self._gradient.columns(k, vectors=(vectors.reshape(-1, 2), np.full(k, vectors.shape[1]))))]
         if with_surface:
             vertices = g.surface_vertices(q)
             lengths = np.full(k, vertices.shape[1])

@@ -132,13 +132,16 @@ class FieldGeometry:
         self.triangles = grid_triangles(iy.size, ix.size)
         self.z_per_level = SURFACE_HEIGHT_FRAC * max(nx, ny) * cell / 255.0  # height of one u8 level (m)
 
+    def arrow_samples(self, image: np.ndarray) -> np.ndarray:
+        """The samples of an image ``(ny, nx)`` at the arrow sub-grid (a copy)."""
+        return image[self.arrow_rows].copy()
+
     def arrow_vectors(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
-        """-grad U on the arrow sub-grid of images ``(fx, fy)`` (``(..., ny, nx)``; several stacked):
+        """-grad U arrows from its :meth:`arrow_samples` ``(fx, fy)`` (``(..., rows, cols)``; several stacked):
         ``(..., arrows, 2)``, length ``arrow_length * min(1, |F| / GRADIENT_REF_N)``."""
-        sub = (Ellipsis, *self.arrow_rows)
         lead = fx.shape[:-2]
-        fx = fx[sub].reshape(*lead, -1).astype(np.float64)
-        fy = fy[sub].reshape(*lead, -1).astype(np.float64)
+        fx = fx.reshape(*lead, -1).astype(np.float64)
+        fy = fy.reshape(*lead, -1).astype(np.float64)
         mag = np.hypot(fx, fy)
         k = self.arrow_length * np.minimum(1.0, mag / GRADIENT_REF_N) / np.where(mag > 0, mag, 1.0)
         return np.stack([fx * k, fy * k], axis=-1)
