@@ -9,7 +9,8 @@ controller) with the field at the robot timed by a subclass of the controller (c
 controller minus the field).
 ``full_field_us`` is one recomputation of the whole field image (display only, never per step).
 
-    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--record-only] [--rays N]
+    python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--record-only] [--record-parts]
+                               [--rays N]
     python tools/bench_step.py --world FILE.toml [--controllers apf,ebapf,ebapf_plus] [--steps N]
 
 ``--world`` measures the given world instead (mean / median / p99 step per controller, and the
@@ -19,7 +20,13 @@ With ``--record`` it also runs the 20 m episode recorded to a temporary .rrd and
 ``record_ratio`` = recorded / unrecorded wall time of the same episode (each recorded run right after
 an unrecorded one; the median of ``--repeats`` pairs) and ``record_us_per_step``, what the recording adds
 to a step (the difference of the two wall times over the steps, median). ``--record-only`` measures
-just these (and the file's size), not the step figures.
+just these (and the file's size), not the step figures. ``--record-parts`` (with either) adds where the
+recorded episode's extra time goes (``record_parts_us``, us per step of the episode, median of
+``--repeats`` pairs): ``begin`` and ``end`` (the file finalised), ``images`` (the controller computing the
+field images), ``steps`` (the episode's recording work of each step: the step record, buffering, keeping
+images, events and sources), ``batches`` (building and sending the ``send_columns`` batches, also the last
+ones from ``end``), and ``other``, the rest of the difference to the unrecorded episode (the step itself
+slowed down by the recording's work between its phases).
 
 With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
 importing numba, importing the package's step modules, the compiled kernels' first call when they
@@ -158,6 +165,60 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
     return statistics.median(times) * 1e6
 
 
+def record_parts(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
+    """Where a recorded episode's extra time goes (us per step; see the module's doc), each recorded run
+    right after an unrecorded one. Subclasses time the recorder's ``begin``, ``end`` and batch sending and
+    the controller's ``field_image``, and the episode's ``_record`` is wrapped for the run: the library
+    carries no timing code. Each part is its own time (a batch sent from ``end`` counts as ``batches``)."""
+    from ebapf_sim.episode import Episode
+    from ebapf_sim.recording import RerunRecorder
+
+    acc: dict[str, float] = {}
+    inner = [0.0]  # time spent in timed calls below the current one
+    pc = time.perf_counter
+
+    def timed(name, fn):
+        def run(*args, **kwargs):
+            outer, inner[0] = inner[0], 0.0
+            t0 = pc()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                took = pc() - t0
+                acc[name] = acc.get(name, 0.0) + took - inner[0]
+                inner[0] = outer + took
+        return run
+
+    class Timed(RerunRecorder):
+        begin = timed("begin", RerunRecorder.begin)
+        end = timed("end", RerunRecorder.end)
+        _flush = timed("batches", RerunRecorder._flush)
+
+    base = controller_class("ebapf")
+
+    class TimedController(base):
+        field_image = timed("images", base.field_image)
+
+    original = Episode._record
+    parts: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        Episode._record = timed("steps", original)
+        try:
+            for k in range(repeats):
+                plain = run_timed(world, steps)[1]
+                acc.clear()
+                t0 = pc()
+                res = run_episode(world, TimedController(make_params("ebapf")), seed=0, max_steps=steps,
+                                  recorder=Timed(Path(tmp) / f"parts{k}.rrd"))
+                acc["other"] = pc() - t0 - plain - sum(acc.values())
+                for name, seconds in acc.items():
+                    parts.setdefault(name, []).append(seconds / max(res.steps, 1) * 1e6)
+        finally:
+            Episode._record = original
+    names = ("begin", "end", "images", "steps", "batches", "other")
+    return {name: round(statistics.median(parts.get(name, [0.0])), 1) for name in names}
+
+
 def record_cost(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
     """Recorded / unrecorded wall time of the same episode (whole call, file finalised), in pairs run in turn."""
     from ebapf_sim.recording import RerunRecorder
@@ -226,6 +287,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="episodes per figure (median)")
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
     ap.add_argument("--record-only", action="store_true", help="measure only the recording's cost")
+    ap.add_argument("--record-parts", action="store_true", help="with --record(-only): where its time goes")
     ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
     ap.add_argument("--first-run", action="store_true", help="also measure import, compile and cache-load costs")
     ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
@@ -239,9 +301,13 @@ def main() -> None:
     run_timed(small, 200)  # warm-up (imports, caches)
     if args.record_only:
         out = {"steps": args.steps, "rays": args.rays, **record_cost(small, args.steps, args.repeats)}
+        if args.record_parts:
+            out["record_parts_us"] = record_parts(small, args.steps, args.repeats)
         print(json.dumps(out) if args.json else
               f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f} "
-              f"(+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB")
+              f"(+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB"
+              + (", per step: " + ", ".join(f"{k} {v:.1f}" for k, v in out["record_parts_us"].items())
+                 if args.record_parts else ""))
         return
     big = clutter_world(100.0, 1250, rays=args.rays)
     small_runs = [run_timed(small, args.steps) for _ in range(args.repeats)]
@@ -267,6 +333,8 @@ def main() -> None:
     }
     if args.record:
         out.update(record_cost(small, args.steps, args.repeats))
+        if args.record_parts:
+            out["record_parts_us"] = record_parts(small, args.steps, args.repeats)
     if args.first_run:
         out["first_run"] = first_run(args.repeats)
     if args.json:
