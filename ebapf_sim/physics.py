@@ -13,6 +13,14 @@ moves far less than its radius per substep and can never tunnel through a wall.
 
 Contacts are counted per robot and per kind of thing touched (``static``, ``mover``, ``robot``): a
 contact is the start of touching something of that kind after touching nothing of it.
+
+The per-step calls (set a force, step the space, read and clamp a velocity, read a position, the
+nearest-shape query) go straight to Chipmunk's C functions through pymunk's own cffi binding
+(``pymunk._chipmunk_cffi``), exactly as pymunk's ``Body``/``Space`` methods call them, minus their
+Python wrappers (a ``Vec2d`` per read, an attribute hook per write, the step's bookkeeping for
+shapes added or removed inside callbacks, which ours never do): the same C calls in the same order,
+so the same trajectories bit for bit, at a fifth of the cost (``tools/bench_step.py``). Everything
+else (building the space, collision callbacks, the ray oracle) uses pymunk's public API.
 """
 
 from __future__ import annotations
@@ -21,6 +29,8 @@ import math
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import ffi as _ffi
+from pymunk._chipmunk_cffi import lib as _cp
 
 from ebapf_sim.moving import MoverTrack
 from ebapf_sim.world import WorldSpec
@@ -111,6 +121,11 @@ class Simulation:
         self._solo = n == 1 and not self._mover_bodies
         # each robot's last clearance query: (x, y, reach, distance), or None
         self._near: list[tuple[float, float, float, float] | None] = [None] * n
+        # the C handles of the per-step calls (see the module docstring)
+        self._c_space = self.space._space
+        self._c_bodies = [b._body for b in self.bodies]
+        self._c_movers = [b._body for b in self._mover_bodies]
+        self._c_info = _ffi.new("cpPointQueryInfo *")
 
     def _touch(self, arbiter, delta: int) -> None:
         a, b = arbiter.shapes
@@ -145,20 +160,18 @@ class Simulation:
 
     @property
     def position(self) -> np.ndarray:
-        p = self.body.position
-        return np.array([p.x, p.y])
+        return self.robot_position(0)
 
     @property
     def velocity(self) -> np.ndarray:
-        v = self.body.velocity
-        return np.array([v.x, v.y])
+        return self.robot_velocity(0)
 
     def robot_position(self, k: int) -> np.ndarray:
-        p = self.bodies[k].position
+        p = _cp.cpBodyGetPosition(self._c_bodies[k])
         return np.array([p.x, p.y])
 
     def robot_velocity(self, k: int) -> np.ndarray:
-        v = self.bodies[k].velocity
+        v = _cp.cpBodyGetVelocity(self._c_bodies[k])
         return np.array([v.x, v.y])
 
     def mover_positions(self) -> np.ndarray:
@@ -177,36 +190,32 @@ class Simulation:
             clipped.append(clip_force(float(forces[k, 0]), float(forces[k, 1]), self._max_f[k]))
         t_next = (self.steps + 1) * self.dt
         targets = self.track.positions(t_next)
-        if self._mover_bodies:
+        if self._c_movers:
             vel = ((targets - self._mover_pos) / self.dt).tolist()
-            for body, v in zip(self._mover_bodies, vel, strict=True):
-                body.velocity = (v[0], v[1])
-        space, h = self.space, self.h
-        pairs = list(zip(self.bodies, clipped, self._vmax, strict=True))
+            for body, v in zip(self._c_movers, vel, strict=True):
+                _cp.cpBodySetVelocity(body, (v[0], v[1]))
+        space, h = self._c_space, self.h
+        pairs = list(zip(self._c_bodies, clipped, self._vmax, strict=True))
         for _ in range(self.substeps):
             for body, f, _vm in pairs:
-                body.force = f
-            space.step(h)
+                _cp.cpBodySetForce(body, f)
+            _cp.cpSpaceStep(space, h)
             for body, _f, vmax in pairs:
-                v = body.velocity
-                if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
-                    body.velocity = v * (vmax / v.length)
-        for body, target in zip(self._mover_bodies, targets.tolist(), strict=True):
-            body.position = (target[0], target[1])
+                _bound_speed(body, vmax)
+        for body, target in zip(self._c_movers, targets.tolist(), strict=True):
+            _cp.cpBodySetPosition(body, (target[0], target[1]))
         self._mover_pos = targets
         self.time_s = t_next
         self.steps += 1
 
     def _step_one(self, fx: float, fy: float) -> None:
         """:meth:`step` for a lone robot in a static world (the same operations, without the bookkeeping)."""
-        fx, fy = clip_force(fx, fy, self._max_f[0])
-        body, space, h, vmax = self.body, self.space, self.h, self._vmax[0]
+        f = clip_force(fx, fy, self._max_f[0])
+        body, space, h, vmax = self._c_bodies[0], self._c_space, self.h, self._vmax[0]
         for _ in range(self.substeps):
-            body.force = (fx, fy)
-            space.step(h)
-            v = body.velocity
-            if v.x * v.x + v.y * v.y > vmax * vmax:  # speed bound, applied after every substep
-                body.velocity = v * (vmax / v.length)
+            _cp.cpBodySetForce(body, f)
+            _cp.cpSpaceStep(space, h)
+            _bound_speed(body, vmax)
         self.steps += 1
         self.time_s = self.steps * self.dt
 
@@ -228,22 +237,26 @@ class Simulation:
         returns the nearest within its radius); only when none is found there is the whole
         ``max_distance`` searched. The query's region is most of its cost.
         """
-        p = self.bodies[k].position
+        p = _cp.cpBodyGetPosition(self._c_bodies[k])
         x, y = p.x, p.y
         flt = self._query_filters[k]
         q = self._near[k]
-        info = None
+        found = False
         if q is not None and q[2] == max_distance:
             r = q[3] + math.hypot(x - q[0], y - q[1]) + 1e-6
             if r < max_distance:
-                info = self.space.point_query_nearest((x, y), r, flt)
-        if info is None:
-            info = self.space.point_query_nearest((x, y), max_distance, flt)
-        if info is None:
+                found = self._nearest_shape(x, y, r, flt)
+        if not found and not self._nearest_shape(x, y, max_distance, flt):
             self._near[k] = None
             return max_distance
-        self._near[k] = (x, y, max_distance, info.distance)
-        return info.distance - self._radius[k]
+        d = self._c_info.distance
+        self._near[k] = (x, y, max_distance, d)
+        return d - self._radius[k]
+
+    def _nearest_shape(self, x: float, y: float, reach: float, flt: pymunk.ShapeFilter) -> bool:
+        """``Space.point_query_nearest`` in C: whether a shape lies within ``reach``; its distance is
+        left in ``self._c_info``."""
+        return bool(_cp.cpSpacePointQueryNearest(self._c_space, (x, y), reach, flt, self._c_info))
 
     def raycast(self, origin: np.ndarray, end: np.ndarray, k: int = 0) -> tuple[float, np.ndarray] | None:
         """First hit of anything but robot ``k`` on the segment ``origin -> end`` (a pymunk oracle for the
@@ -254,6 +267,16 @@ class Simulation:
             return None
         pt = np.array([info.point.x, info.point.y])
         return float(np.hypot(*(pt - origin))), pt
+
+
+def _bound_speed(body, vmax: float) -> None:
+    """Scale the velocity of ``body`` (a C handle) down to ``vmax`` if it is faster (as pymunk's
+    ``body.velocity = v * (vmax / v.length)``, the same floating-point operations)."""
+    v = _cp.cpBodyGetVelocity(body)
+    vx, vy = v.x, v.y
+    if vx * vx + vy * vy > vmax * vmax:
+        k = vmax / math.sqrt(vx**2 + vy**2)
+        _cp.cpBodySetVelocity(body, (vx * k, vy * k))
 
 
 def _segment(body: pymunk.Body, a, b, collision_type: int) -> pymunk.Segment:
