@@ -99,8 +99,14 @@ class EdgeIndex:
             ranges, hit = np.empty_like(r_s), np.empty_like(h_s)
             ranges[order], hit[order] = r_s, h_s
             return ranges, hit
-        idx = self.bucket_edges(float(origin[0]), float(origin[1]))
-        return cast_rays_sorted(origin, dirs, angles, self.a, self.d, max_range, ext, idx)
+        n = dirs.shape[0]
+        ranges, hit = np.empty(n), np.empty(n, dtype=np.bool_)
+        if ext is None:
+            ext = np.concatenate([angles, angles + _TWO_PI])
+        # the bucket lookup of bucket_edges() and the cast, in one compiled call (this runs every step)
+        _cast_bucketed(float(origin[0]), float(origin[1]), dirs, ext, self.a, self.d, self._edges, self._cuts,
+                       self.x0, self.y0, self.bucket_m, self.nx, self.ny, float(max_range), ranges, hit)
+        return ranges, hit
 
 
 _TWO_PI = 2.0 * math.pi
@@ -132,14 +138,28 @@ def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a
         idx = np.arange(a.shape[0], dtype=np.int32)
     ranges = np.empty(dirs.shape[0])
     hit = np.empty(dirs.shape[0], dtype=np.bool_)
-    _cast_kernel(float(origin[0]), float(origin[1]), dirs, ext, a, d, idx, float(max_range), ranges, hit)
+    _cast_kernel(float(origin[0]), float(origin[1]), dirs, ext, a, d, idx, 0, idx.shape[0], float(max_range),
+                 ranges, hit)
     return ranges, hit
 
 
 @njit
+def _cast_bucketed(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.ndarray, d: np.ndarray,
+                   edges: np.ndarray, cuts: np.ndarray, x0: float, y0: float, bucket_m: float, nx: int, ny: int,
+                   max_range: float, ranges: np.ndarray, hit: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:meth:`EdgeIndex.cast`'s work: the origin's bucket (as :meth:`EdgeIndex.bucket_edges` finds it),
+    then :func:`_cast_kernel` over that bucket's edges."""
+    i = min(max(int((ox - x0) / bucket_m), 0), nx - 1)
+    j = min(max(int((oy - y0) / bucket_m), 0), ny - 1)
+    k = j * nx + i
+    _cast_kernel(ox, oy, dirs, ext, a, d, edges, cuts[k], cuts[k + 1], max_range, ranges, hit)
+
+
+@njit
 def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.ndarray, d: np.ndarray,
-                 idx: np.ndarray, max_range: float, ranges: np.ndarray, hit: np.ndarray) -> None:  # pragma: no cover
-    """The ray kernel behind :func:`cast_rays_sorted` (writes ``ranges`` and ``hit``).
+                 idx: np.ndarray, j0: int, j1: int, max_range: float, ranges: np.ndarray,
+                 hit: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The ray kernel behind :func:`cast_rays_sorted`, over the edges ``idx[j0:j1]`` (writes ``ranges`` and ``hit``).
 
     ``t = (w x d) / (u x d)`` and ``s = (w x u) / (u x d)`` for ray ``u`` and segment ``a + s*d``,
     ``w = a - origin``: the same floating-point operations, in the same order, as the all-pairs numpy
@@ -149,7 +169,7 @@ def _cast_kernel(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.
     for k in range(n):
         ranges[k] = np.inf
     lim = max_range + _REACH_EPS
-    for j in range(idx.shape[0]):
+    for j in range(j0, j1):
         e = idx[j]
         wx = a[e, 0] - ox
         wy = a[e, 1] - oy

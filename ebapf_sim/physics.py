@@ -104,6 +104,7 @@ class Simulation:
         self._max_f = [a.robot.max_force_n for a in world.agents]
         self._radius = [a.robot.radius_m for a in world.agents]
         self.contacts_by_kind = np.zeros((n, 3), dtype=np.int64)
+        self._contacts = [0] * n  # each robot's contacts of every kind (read every step: a plain int)
         self._touching_kind = np.zeros((n, 3), dtype=np.int64)
         self.closing: dict[int, tuple[float, float]] = {}
         """Per robot, at its last contact with a mover or a robot: ``(robot's, other's)`` speed towards the
@@ -139,6 +140,7 @@ class Simulation:
             self._touching_kind[k, kind] = now
             if before == 0 and now == 1:
                 self.contacts_by_kind[k, kind] += 1
+                self._contacts[k] += 1
                 if kind:  # a mover or a robot: who was closing in on whom, along the contact normal
                     self.closing[k] = _closing_speeds(me, other, arbiter)
 
@@ -152,11 +154,11 @@ class Simulation:
     @property
     def contacts(self) -> int:
         """Robot 0's contacts, of every kind."""
-        return int(self.contacts_by_kind[0].sum())
+        return self._contacts[0]
 
     def robot_contacts(self, k: int) -> int:
         """Robot ``k``'s contacts, of every kind."""
-        return int(self.contacts_by_kind[k].sum())
+        return self._contacts[k]
 
     @property
     def position(self) -> np.ndarray:
