@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ebapf_sim.controllers import ParamError, controller_class
+from ebapf_sim.geometry import xy
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
 from ebapf_sim.physics import Simulation
@@ -255,6 +256,8 @@ class Episode:
         children = np.random.SeedSequence(self.seed).spawn(2 * len(self.agents))
         self.sim = Simulation(self.world, dt=sp.dt_s, substeps=sp.substeps)
         self._dynamic = self.world.dynamic
+        self._fleet = self.world.multi_robot
+        self._controllers_act = [None] * len(self.agents)  # step() without a command: every controller acts
         self._radii = np.array([a.spec.robot.radius_m for a in self.agents])
         forget = sp.forgets(self.world)
         self._turns_with_motion = self.world.sensor.fov_deg < 360.0  # a 360-degree sensor's beams stay fixed
@@ -309,45 +312,42 @@ class Episode:
         if not self._started or self.outcome != "running":
             raise RuntimeError("step() on an episode that is not running: call reset() first")
         step = self.steps
-        given = self._split_command(command)
-        forces = np.zeros((len(self.agents), 2))
-        moves = []
+        given = self._controllers_act if command is None else self._split_command(command)
+        forces: list[np.ndarray] = []  # every robot's, in order
+        moves = []  # the robots still running: (agent, observation, command, trace, events)
         for agent, cmd in zip(self.agents, given, strict=True):
             if agent.outcome != "running":
-                forces[agent.index] = self._brake(agent)
+                forces.append(self._brake(agent))
                 continue
             obs = agent.obs
+            trace = None
             if cmd is None:
                 cmd, trace = self._control(agent, obs)
-            else:
-                trace = None
-            pos = obs.position
-            at = (float(pos[0]), float(pos[1]))
             events: list[Event] = [] if trace is None else list(trace.events)
             if cmd.give_up:
-                events.append(Event("gave_up", step, at, f"{agent.controller.name} gave up at an equilibrium"))
-            forces[agent.index] = cmd.force
+                events.append(Event("gave_up", step, xy(obs.position),
+                                    f"{agent.controller.name} gave up at an equilibrium"))
+            forces.append(cmd.force)
             moves.append((agent, obs, cmd, trace, events))
-        self._physics(forces if len(self.agents) > 1 else forces[0])
-        positions = [self.sim.robot_position(a.index) for a in self.agents]  # the new instant, read once
+        self._physics(forces[0] if len(forces) == 1 else np.array([np.reshape(f, 2) for f in forces], dtype=float))
+        sim = self.sim
+        positions = [sim.robot_position(a.index) for a in self.agents]  # the new instant, read once
         out_events: list[Event] = []
         for agent, obs, cmd, trace, events in moves:
-            total = self.sim.robot_contacts(agent.index)
+            total = sim.robot_contacts(agent.index)
             if total != agent.contacts_seen:
                 agent.contacts_seen = total
-                at = (float(obs.position[0]), float(obs.position[1]))
-                closing = self.sim.closing.pop(agent.index, None)
+                closing = sim.closing.pop(agent.index, None)
                 detail = f"contact #{total} with {self._touched(agent)}"
                 data: tuple = ()
                 if closing is not None:
                     detail += f" (closing in: the robot at {closing[0]:.2f} m/s, the other at {closing[1]:.2f} m/s)"
                     data = (("robot_closing_mps", closing[0]), ("other_closing_mps", closing[1]))
-                events.append(Event("contact", step, at, detail, data))
+                events.append(Event("contact", step, xy(obs.position), detail, data))
             if self._recording:
                 self._record(agent, obs, cmd, trace, events)
-            pos = obs.position
             new_pos = positions[agent.index]
-            agent.path_length_m += math.hypot(new_pos[0] - pos[0], new_pos[1] - pos[1])
+            agent.path_length_m += math.dist(new_pos, obs.position)
             agent.steps = step + 1
             agent.traj[step + 1] = new_pos
             if cmd.give_up:
@@ -357,17 +357,19 @@ class Episode:
         self.steps = step + 1
         self._observe_all([m[0] for m in moves], positions)
         for agent, *_ in moves:
-            agent.events.extend(agent.final_events)
-            out_events.extend(agent.final_events)
+            if agent.final_events:
+                agent.events.extend(agent.final_events)
+                out_events.extend(agent.final_events)
         self.events.extend(out_events)
         self._settle()
         done = self.outcome != "running"
-        cmd0 = moves[0][2] if moves and moves[0][0].index == 0 else Command(force=forces[0])
-        trace0 = moves[0][3] if moves and moves[0][0].index == 0 else None
+        first = moves[0] if moves and moves[0][0].index == 0 else None  # robot 0's move, if it moved
         if done:
             self.close()
         return StepResult(observation=self.obs, terminated=self.outcome in ("reached_goal", "stalled"),
-                          truncated=self.outcome == "timeout", events=tuple(out_events), command=cmd0, trace=trace0)
+                          truncated=self.outcome == "timeout", events=tuple(out_events),
+                          command=Command(force=forces[0]) if first is None else first[2],
+                          trace=None if first is None else first[3])
 
     def _split_command(self, command: Command | np.ndarray | list | None) -> list[Command | None]:
         n = len(self.agents)
@@ -396,7 +398,7 @@ class Episode:
     def _settle(self) -> None:
         """The episode's outcome from its robots': running while any robot runs."""
         outcomes = [a.outcome for a in self.agents]
-        if "running" in outcomes:
+        if "running" in outcomes:  # the common case
             return
         if all(o == "reached_goal" for o in outcomes):
             self.outcome = "reached_goal"
@@ -479,24 +481,20 @@ class Episode:
         vel = self.sim.robot_velocity(k)
         agent.clear = self._timed("physics", self.sim.clearance, 5.0, k)
         agent.min_clearance_m = min(agent.min_clearance_m, agent.clear)
-        goal = agent.task.goal
-        agent.dist = math.hypot(pos[0] - goal[0], pos[1] - goal[1])
-        at = (float(pos[0]), float(pos[1]))
+        agent.dist = math.dist(pos, agent.task.goal)
         if agent.outcome == "running":
-            fleet = self.world.multi_robot
-            who, data = (f"robot {k}: ", (("robot", k),)) if fleet else ("", ())
+            who, data = (f"robot {k}: ", (("robot", k),)) if self._fleet else ("", ())
             if agent.dist <= agent.task.goal_tolerance_m:
                 agent.outcome = "reached_goal"
-                agent.final_events.append(Event("goal_reached", step, at, f"{who}goal reached after {step} steps",
+                agent.final_events.append(Event("goal_reached", step, xy(pos), f"{who}goal reached after {step} steps",
                                                 data))
             elif step >= self.sim_params.max_steps:
                 agent.outcome = "timeout"
-                agent.final_events.append(Event("timeout", step, at,
+                agent.final_events.append(Event("timeout", step, xy(pos),
                                                 f"{who}gave up: max_steps = {self.sim_params.max_steps} reached", data))
         if step == 0:
             agent.traj[0] = pos
-        speed = math.hypot(vel[0], vel[1])
-        if self._turns_with_motion and speed > 0.05:  # the sensor looks where the robot goes
+        if self._turns_with_motion and math.hypot(vel[0], vel[1]) > 0.05:  # the sensor looks where the robot goes
             agent.heading = math.atan2(vel[1], vel[0])
         moving = (self.sim.track.shapes(movers if movers is not None else _NO_POINTS, robots, self._radii, k)
                   if self._dynamic else None)
