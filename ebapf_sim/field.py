@@ -124,7 +124,10 @@ def saturation_clearance(k: float, rho0: float, fmax: float, rho_min: float) -> 
 
 @dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class FieldSample:
-    """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle."""
+    """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle.
+
+    ``f_total`` is ``f_att + f_rep + f_src`` (computed here when not given).
+    """
 
     u_att: float
     u_rep: float
@@ -134,14 +137,15 @@ class FieldSample:
     f_src: np.ndarray
     clearance_m: float
     nearest: np.ndarray | None
+    f_total: np.ndarray = None  # type: ignore[assignment]  # filled in by __post_init__
+
+    def __post_init__(self) -> None:
+        if self.f_total is None:
+            self.f_total = self.f_att + self.f_rep + self.f_src
 
     @property
     def u(self) -> float:
         return self.u_att + self.u_rep + self.u_src
-
-    @property
-    def f_total(self) -> np.ndarray:
-        return self.f_att + self.f_rep + self.f_src
 
 
 class PotentialField:
@@ -191,8 +195,9 @@ class PotentialField:
             us += u1
             fsx += fx1
             fsy += fy1
+        # the total as numpy would add the three arrays, element by element (one array fewer to build)
         return FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
-                           clearance, nearest)
+                           clearance, nearest, np.array([fax + frx + fsx, fay + fry + fsy]))
 
     def source_term(self, x: float, y: float, s: VirtualSource) -> tuple[float, float, float]:
         """``(U, Fx, Fy)`` of one virtual source at a point."""

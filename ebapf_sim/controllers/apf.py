@@ -100,7 +100,7 @@ class ApfController:
         changed = self.before_sample(obs, events)
         sample = self.sample(obs)
         task = self.task
-        at_goal = math.hypot(obs.position[0] - task.goal[0], obs.position[1] - task.goal[1]) <= task.goal_tolerance_m
+        at_goal = math.dist(obs.position, task.goal) <= task.goal_tolerance_m
         eq = self.detector.update(obs.position, at_goal=at_goal)
         give_up = False
         if eq:
@@ -118,8 +118,9 @@ class ApfController:
             elif self.on_equilibrium(obs, sample, events):
                 changed = True
                 sample = self.sample(obs)
-        force = self.track(obs, sample.f_total)
-        trace = ControlTrace(f_att=sample.f_att, f_rep=sample.f_rep, f_src=sample.f_src, f_total=sample.f_total,
+        f_total = sample.f_total
+        force = self.track(obs, f_total)
+        trace = ControlTrace(f_att=sample.f_att, f_rep=sample.f_rep, f_src=sample.f_src, f_total=f_total,
                              clearance_m=sample.clearance_m, equilibrium=eq, events=tuple(events),
                              sources=self.active_sources(), sources_changed=changed)
         return Command(force=force, give_up=give_up), trace
@@ -135,7 +136,8 @@ class ApfController:
         n = math.hypot(fx, fy)
         scale = p.v_mps / max(n, p.f_sat_n)
         k = self.task.robot_mass_kg * p.kv
-        return np.array([k * (fx * scale - obs.velocity[0]), k * (fy * scale - obs.velocity[1])])
+        vx, vy = obs.velocity.tolist()
+        return np.array([k * (fx * scale - vx), k * (fy * scale - vy)])
 
     def field_image(self, obs: Observation) -> FieldImage:
         return self.field.image(obs.grid, self.task.goal, self.active_sources(), max_side=IMAGE_SIDE)
