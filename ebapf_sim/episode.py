@@ -145,6 +145,8 @@ class _Agent:
         self.controller = controller
         self.task = task
         self.sensor = sensor
+        self.goal_xy = xy(task.goal)
+        self.xy = (math.nan, math.nan)  # the position of the current observation, as floats
 
     def reset(self, sp: SimParams, heading_deg: float) -> None:
         self.outcome = "running"
@@ -347,7 +349,8 @@ class Episode:
             if self._recording:
                 self._record(agent, obs, cmd, trace, events)
             new_pos = positions[agent.index]
-            agent.path_length_m += math.dist(new_pos, obs.position)
+            x, y = new_pos.tolist()
+            agent.path_length_m += math.hypot(x - agent.xy[0], y - agent.xy[1])
             agent.steps = step + 1
             agent.traj[step + 1] = new_pos
             if cmd.give_up:
@@ -481,7 +484,8 @@ class Episode:
         vel = self.sim.robot_velocity(k)
         agent.clear = self._timed("physics", self.sim.clearance, 5.0, k)
         agent.min_clearance_m = min(agent.min_clearance_m, agent.clear)
-        agent.dist = math.dist(pos, agent.task.goal)
+        agent.xy = x, y = pos.tolist()
+        agent.dist = math.hypot(x - agent.goal_xy[0], y - agent.goal_xy[1])
         if agent.outcome == "running":
             who, data = (f"robot {k}: ", (("robot", k),)) if self._fleet else ("", ())
             if agent.dist <= agent.task.goal_tolerance_m:
