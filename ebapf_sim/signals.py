@@ -1,15 +1,17 @@
-"""Turning SIGTERM into KeyboardInterrupt, so interrupted runs finalise their files; and the command
-line's start-up, so that a signal at any moment (even while the modules are imported) ends it the same way."""
+"""Turning SIGTERM into KeyboardInterrupt, so interrupted runs finalise their files; the command line's
+start-up, so that a signal at any moment (even while the modules are imported) ends it the same way; and
+its exit, which skips the interpreter's teardown."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import signal
 import sys
 import threading
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NoReturn
 
 
 @contextlib.contextmanager
@@ -64,6 +66,36 @@ def cli_startup() -> None:
         previous(kind, value, tb)
 
     sys.excepthook = hook
+
+
+def cli_exit(code: object) -> NoReturn:
+    """End the command-line process with ``code`` (as ``sys.exit(code)`` would), without tearing the
+    interpreter down.
+
+    A finished command has closed every file it wrote (recorders finalise their ``.rrd``, result
+    writers their rows); what Python would still do is run the ``atexit`` handlers (Ray's shutdown,
+    multiprocessing's, logging's: run here), flush stdio (done here) and then free every module and
+    object one by one, which with numba's compiler, rerun and scipy loaded takes 0.3-0.4 s of every
+    command (``tools/bench_step.py --first-run``: ``exit_s``). That last part is skipped with
+    ``os._exit``. Only for the ``ebapf`` process itself (:func:`started_as_cli`) and only when no other
+    non-daemon thread runs (Python would wait for it); otherwise this is ``sys.exit(code)``.
+    """
+    run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    if not started_as_cli() or others or run_exitfuncs is None:
+        sys.exit(code)
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): the message on stderr, status 1
+        sys.stderr.write(f"{code}\n")
+        status = 1
+    run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # a closed pipe (ebapf ... | head) must not change the status
+            stream.flush()
+    os._exit(status & 0xFF)
 
 
 def started_as_cli() -> bool:

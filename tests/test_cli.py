@@ -114,3 +114,33 @@ def test_a_bug_in_an_episode_is_not_reported_as_bad_input():
     finally:
         _registry._REGISTRY.pop(Buggy.name, None)
     assert isinstance(r.exception, ValueError) and r.exit_code == 1
+
+
+def test_the_command_skips_the_interpreter_teardown_but_keeps_its_status_output_and_exit_handlers(tmp_path):
+    """``ebapf`` ends with ``os._exit`` after a command (see ``signals.cli_exit``): its exit status, every
+    line it printed and what ``atexit`` handlers do (here: a file written by one) are as a normal exit's."""
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    marker = tmp_path / "atexit_ran"
+    (tmp_path / "sitecustomize.py").write_text(
+        "import atexit, pathlib\n"
+        f"atexit.register(lambda: pathlib.Path({str(marker)!r}).write_text('yes'))\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), root])}
+
+    def ebapf(*args: str) -> subprocess.CompletedProcess:
+        marker.unlink(missing_ok=True)
+        return subprocess.run([sys.executable, "-m", "ebapf_sim", *args], env=env, capture_output=True, text=True,
+                              timeout=300, cwd=root)
+
+    out = ebapf("controllers")
+    assert out.returncode == 0, out.stderr
+    assert "ebapf_plus" in out.stdout and out.stdout.endswith("\n")  # the whole table was flushed
+    assert marker.read_text() == "yes"
+    out = ebapf("run", str(tmp_path / "missing.toml"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "missing.toml" in out.stderr
+    assert marker.read_text() == "yes"
+    out = ebapf("run", "--no-such-flag")
+    assert out.returncode == 2 and "--no-such-flag" in out.stderr

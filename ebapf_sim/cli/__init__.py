@@ -11,6 +11,7 @@ import typer
 from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
 from ebapf_sim.cli import bench, compare, controllers, run, view, worlds
+from ebapf_sim.signals import cli_exit
 
 
 class _App(typer.Typer):
@@ -20,6 +21,13 @@ class _App(typer.Typer):
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         if kwargs.get("standalone_mode", True) is False:
             return super().__call__(*args, **kwargs)
+        try:
+            self._main(*args, **kwargs)  # always ends with SystemExit
+        except SystemExit as exc:
+            cli_exit(exc.code)
+        return None
+
+    def _main(self, *args: Any, **kwargs: Any) -> None:
         try:
             code = super().__call__(*args, standalone_mode=False, **kwargs)
         except NoArgsIsHelpError as exc:  # the help has been printed
