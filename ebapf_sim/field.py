@@ -21,7 +21,7 @@ radius ``rho0_m + radius`` around the robot, so it does not depend on the grid's
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -124,10 +124,7 @@ def saturation_clearance(k: float, rho0: float, fmax: float, rho_min: float) -> 
 
 @dataclass(slots=True)  # built every step: not frozen (3x cheaper to build); treat as read-only
 class FieldSample:
-    """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle.
-
-    ``f_total`` is ``f_att + f_rep + f_src`` (computed here when not given).
-    """
+    """The field at one point: potentials, forces (``-grad``) and the nearest known obstacle."""
 
     u_att: float
     u_rep: float
@@ -137,15 +134,19 @@ class FieldSample:
     f_src: np.ndarray
     clearance_m: float
     nearest: np.ndarray | None
-    f_total: np.ndarray = None  # type: ignore[assignment]  # filled in by __post_init__
-
-    def __post_init__(self) -> None:
-        if self.f_total is None:
-            self.f_total = self.f_att + self.f_rep + self.f_src
+    # f_total, once computed (not an argument: dataclasses.replace() of a component must not keep a stale sum)
+    _total: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def u(self) -> float:
         return self.u_att + self.u_rep + self.u_src
+
+    @property
+    def f_total(self) -> np.ndarray:
+        """``f_att + f_rep + f_src``."""
+        if self._total is None:
+            self._total = self.f_att + self.f_rep + self.f_src
+        return self._total
 
 
 class PotentialField:
@@ -195,9 +196,10 @@ class PotentialField:
             us += u1
             fsx += fx1
             fsy += fy1
-        # the total as numpy would add the three arrays, element by element (one array fewer to build)
-        return FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
-                           clearance, nearest, np.array([fax + frx + fsx, fay + fry + fsy]))
+        out = FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
+                          clearance, nearest)
+        out._total = np.array([fax + frx + fsx, fay + fry + fsy])  # f_total, as numpy would add the three
+        return out
 
     def source_term(self, x: float, y: float, s: VirtualSource) -> tuple[float, float, float]:
         """``(U, Fx, Fy)`` of one virtual source at a point."""
