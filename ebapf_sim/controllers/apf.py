@@ -69,6 +69,7 @@ class ApfController:
         self.rng = rng
         self.task = task
         self.field = self._make_field(task)
+        self._goal_xy = xy(task.goal)
         self.detector = EquilibriumDetector(window_steps=max(1, round(self.params.eq_window_s / task.dt_s)),
                                             progress_m=self.params.eq_progress_m)
         self.equilibria = 0
@@ -99,9 +100,10 @@ class ApfController:
         events: list[Event] = []
         changed = self.before_sample(obs, events)
         sample = self.sample(obs)
-        task = self.task
-        at_goal = math.dist(obs.position, task.goal) <= task.goal_tolerance_m
-        eq = self.detector.update(obs.position, at_goal=at_goal)
+        x, y = obs.position.tolist()
+        gx, gy = self._goal_xy
+        at_goal = math.hypot(x - gx, y - gy) <= self.task.goal_tolerance_m
+        eq = self.detector.update((x, y), at_goal=at_goal)
         give_up = False
         if eq:
             self.equilibria += 1

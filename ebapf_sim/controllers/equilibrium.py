@@ -23,7 +23,7 @@ class EquilibriumDetector:
         self.progress_m = float(progress_m)
         self._hist: deque[tuple[float, float]] = deque(maxlen=self.window_steps + 1)
 
-    def update(self, position: np.ndarray, *, at_goal: bool) -> bool:
+    def update(self, position: np.ndarray | tuple[float, float], *, at_goal: bool) -> bool:
         """Add the current position; return whether an equilibrium is detected now."""
         x, y = float(position[0]), float(position[1])
         if at_goal:
