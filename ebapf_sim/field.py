@@ -21,7 +21,7 @@ radius ``rho0_m + radius`` around the robot, so it does not depend on the grid's
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -135,6 +135,8 @@ class FieldSample:
     f_src: np.ndarray
     clearance_m: float
     nearest: np.ndarray | None
+    # f_total, once computed (not an argument: dataclasses.replace() of a component must not keep a stale sum)
+    _total: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def u(self) -> float:
@@ -142,7 +144,10 @@ class FieldSample:
 
     @property
     def f_total(self) -> np.ndarray:
-        return self.f_att + self.f_rep + self.f_src
+        """``f_att + f_rep + f_src``."""
+        if self._total is None:
+            self._total = self.f_att + self.f_rep + self.f_src
+        return self._total
 
 
 class PotentialField:
@@ -192,8 +197,10 @@ class PotentialField:
             us += u1
             fsx += fx1
             fsy += fy1
-        return FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
-                           clearance, nearest)
+        out = FieldSample(ua, ur, us, np.array([fax, fay]), np.array([frx, fry]), np.array([fsx, fsy]),
+                          clearance, nearest)
+        out._total = np.array([fax + frx + fsx, fay + fry + fsy])  # f_total, as numpy would add the three
+        return out
 
     def source_term(self, x: float, y: float, s: VirtualSource) -> tuple[float, float, float]:
         """``(U, Fx, Fy)`` of one virtual source at a point."""
