@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -69,6 +70,7 @@ _T_EVENT = Template(rr.TextLog("", level=rr.TextLogLevel.INFO))  # an event row:
 _Y_UP = rr.Transform3D(scale=[1.0, -1.0, 1.0])  # logged static on the 2D view's top entities: the world y-up
 _WORLDS: OrderedDict[int, tuple[Any, tuple[float, ...], str]] = OrderedDict()
 _WORLDS_KEPT = 4
+_WORLDS_LOCK = threading.Lock()  # recorders may begin in several threads at once
 SNAPSHOT_EVERY = 5
 """A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
 _NO_CELLS = np.zeros((0, 2))
@@ -722,13 +724,14 @@ def _world_facts(world: Any) -> tuple[tuple[float, ...], str]:
     sweep or a Gym environment that records each reset record the same world again. A world is frozen, so the
     entry of the very same object (an identity check, not equality) is always right.
     """
-    kept = _WORLDS.get(id(world))
-    if kept is None or kept[0] is not world:
-        kept = _WORLDS[id(world)] = (world, tuple(world.free_bounds()), world.to_toml())
-        while len(_WORLDS) > _WORLDS_KEPT:
-            _WORLDS.popitem(last=False)
-    _WORLDS.move_to_end(id(world))
-    return kept[1], kept[2]
+    with _WORLDS_LOCK:
+        kept = _WORLDS.get(id(world))
+        if kept is None or kept[0] is not world:
+            kept = _WORLDS[id(world)] = (world, tuple(world.free_bounds()), world.to_toml())
+            while len(_WORLDS) > _WORLDS_KEPT:
+                _WORLDS.popitem(last=False)
+        _WORLDS.move_to_end(id(world))
+        return kept[1], kept[2]
 
 
 def _slug(text: str) -> str:
