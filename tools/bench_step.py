@@ -31,7 +31,8 @@ slowed down by the recording's work between its phases).
 With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
 importing numba, importing the package's step modules, the compiled kernels' first call when they
 must be compiled (an empty ``NUMBA_CACHE_DIR``) and when they load from that on-disk cache, each in
-a fresh interpreter (median of ``--repeats``).
+a fresh interpreter (median of ``--repeats``); ``image_kernels_*`` the same for the field image's kernels
+(a recorded run's first images).
 """
 
 from __future__ import annotations
@@ -253,7 +254,14 @@ grid = OccupancyGrid((0.0, 0.0, 4.0, 4.0), 0.1)
 grid.integrate(sen.scan(np.array([2.0, 2.0]), 0.0))
 grid.nearest(2.0, 2.0, 1.0)
 t3 = time.perf_counter()
-print(json.dumps({"import_numba_s": t1 - t0, "import_step_modules_s": t2 - t1, "first_kernel_calls_s": t3 - t2}))
+from ebapf_sim.field import FieldParams, PotentialField  # the recording's field image: its kernels
+field = PotentialField(FieldParams(), robot_radius_m=0.2)
+field.image(grid, np.array([3.5, 3.5]))
+grid.mark_points(np.array([[1.0, 1.0]]))
+field.image(grid, np.array([3.5, 3.5]))
+t4 = time.perf_counter()
+print(json.dumps({"import_numba_s": t1 - t0, "import_step_modules_s": t2 - t1, "first_kernel_calls_s": t3 - t2,
+                  "first_images_s": t4 - t3}))
 """
 
 
@@ -276,6 +284,7 @@ def first_run(repeats: int) -> dict[str, float]:
                     out.setdefault("import_numba_s", []).append(got["import_numba_s"])
                     out.setdefault("import_step_modules_s", []).append(got["import_step_modules_s"])
                 out.setdefault(f"kernels_{label}_s", []).append(got["first_kernel_calls_s"])
+                out.setdefault(f"image_kernels_{label}_s", []).append(got["first_images_s"])
                 out.setdefault(f"process_{label}_s", []).append(total)
     return {k: round(statistics.median(v), 3) for k, v in out.items()}
 
