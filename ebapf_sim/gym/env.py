@@ -156,6 +156,10 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "velocity": spaces.Box(-robot.max_speed_mps, robot.max_speed_mps, (2,), np.float32),
         })
         self.action_space = spaces.Box(-robot.max_force_n, robot.max_force_n, (2,), np.float32)
+        # the vector observations' bounds, read once (a Dict space's lookup and np.clip cost more than the rest)
+        self._bounds = {k: (self.observation_space[k].low, self.observation_space[k].high)
+                        for k in ("goal", "velocity")}
+        self._goal = np.asarray(self.world.goal.position, dtype=float)
         self._raster: Raster | None = None
         self.resets = 0
         self.observation: Observation | None = None
@@ -193,7 +197,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             a = np.asarray(action, dtype=float)
         except (TypeError, ValueError):
             a = np.full(1, np.nan)
-        if a.shape != (2,) or not np.isfinite(a).all():
+        if a.shape != (2,) or not (math.isfinite(a[0]) and math.isfinite(a[1])):
             raise ValueError(f"action: expected 2 finite numbers (a force in N, robot frame), got {action!r}")
         ep = self.episode
         out = ep.step(self.to_world_frame(a))
@@ -248,12 +252,14 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return math.hypot(position[0] - goal[0], position[1] - goal[1])
 
     def _gym_obs(self, obs: Observation) -> dict[str, np.ndarray]:
-        space = self.observation_space
-        goal = np.asarray(self.world.goal.position, dtype=float) - obs.position
-        vectors = {"goal": self.to_robot_frame(goal), "velocity": self.to_robot_frame(obs.velocity)}
+        vectors = {"goal": self.to_robot_frame(self._goal - obs.position),
+                   "velocity": self.to_robot_frame(obs.velocity)}
         # the sensor keeps ranges in [0, range_m] (and rounding to float32 keeps them there); the vectors
-        # are clipped against rounding only (a rotation, the physics' speed clamp)
-        out = {k: np.clip(v, space[k].low, space[k].high).astype(np.float32) for k, v in vectors.items()}
+        # are clipped against rounding only (a rotation, the physics' speed clamp): np.clip's arithmetic
+        out = {}
+        for k, v in vectors.items():
+            low, high = self._bounds[k]
+            out[k] = np.minimum(np.maximum(v, low), high).astype(np.float32)
         out["ranges"] = obs.scan.ranges.astype(np.float32)
         return out
 
