@@ -69,9 +69,7 @@ class EdgeIndex:
 
     def bucket_edges(self, x: float, y: float) -> np.ndarray:
         """Indices of the edges a ray of length ``reach_m`` from ``(x, y)`` may hit."""
-        i = min(max(int((x - self.x0) / self.bucket_m), 0), self.nx - 1)
-        j = min(max(int((y - self.y0) / self.bucket_m), 0), self.ny - 1)
-        k = j * self.nx + i
+        k = _bucket(x, y, self.x0, self.y0, self.bucket_m, self.nx, self.ny)
         return self._edges[self._cuts[k]:self._cuts[k + 1]]
 
     def candidates(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
@@ -144,14 +142,20 @@ def cast_rays_sorted(origin: np.ndarray, dirs: np.ndarray, angles: np.ndarray, a
 
 
 @njit
+def _bucket(x: float, y: float, x0: float, y0: float, bucket_m: float, nx: int, ny: int) -> int:  # pragma: no cover
+    """The flat index of the bucket holding ``(x, y)`` (clamped to the grid of buckets)."""
+    i = min(max(int((x - x0) / bucket_m), 0), nx - 1)
+    j = min(max(int((y - y0) / bucket_m), 0), ny - 1)
+    return j * nx + i
+
+
+@njit
 def _cast_bucketed(ox: float, oy: float, dirs: np.ndarray, ext: np.ndarray, a: np.ndarray, d: np.ndarray,
                    edges: np.ndarray, cuts: np.ndarray, x0: float, y0: float, bucket_m: float, nx: int, ny: int,
                    max_range: float, ranges: np.ndarray, hit: np.ndarray) -> None:  # pragma: no cover - compiled
-    """:meth:`EdgeIndex.cast`'s work: the origin's bucket (as :meth:`EdgeIndex.bucket_edges` finds it),
-    then :func:`_cast_kernel` over that bucket's edges."""
-    i = min(max(int((ox - x0) / bucket_m), 0), nx - 1)
-    j = min(max(int((oy - y0) / bucket_m), 0), ny - 1)
-    k = j * nx + i
+    """:meth:`EdgeIndex.cast`'s work: the origin's bucket (:func:`_bucket`, as :meth:`EdgeIndex.bucket_edges`
+    finds it), then :func:`_cast_kernel` over that bucket's edges."""
+    k = _bucket(ox, oy, x0, y0, bucket_m, nx, ny)
     _cast_kernel(ox, oy, dirs, ext, a, d, edges, cuts[k], cuts[k + 1], max_range, ranges, hit)
 
 

@@ -248,7 +248,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.heading_rad = self.episode.heading_rad
 
     def _goal_distance(self, position: np.ndarray) -> float:
-        goal = self.world.goal.position
+        goal = self._goal
         return math.hypot(position[0] - goal[0], position[1] - goal[1])
 
     def _gym_obs(self, obs: Observation) -> dict[str, np.ndarray]:
