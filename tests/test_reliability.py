@@ -185,6 +185,7 @@ def test_a_full_disk_during_a_recording_is_one_line_exit_1_and_no_file(tmp_path,
     from ebapf_sim.recording import sink
 
     out = tmp_path / "r.rrd"
+    monkeypatch.setenv("EBAPF_RECORD_WRITER", "inline")  # the failure is injected into this process's writer
     monkeypatch.setattr(sink, "_write", _enospc)
     r = cli("run", "paper_collinear", "--controller", "apf", "--record", str(out))
     one_line(r, 1, f"{out}: cannot write the recording (No space left on device); the incomplete recording "
@@ -271,37 +272,29 @@ def test_bench_out_on_a_full_disk_keeps_whole_rows_or_nothing(tmp_path, monkeypa
 
 # -- 3. interrupted recordings -----------------------------------------------------------------------------------
 
-def test_a_batch_interrupted_while_sent_is_not_sent_again(tmp_path, world_of):
-    from ebapf_sim.recording import RerunRecorder
+def test_a_batch_interrupted_while_handed_over_is_not_sent_again(tmp_path, world_of, monkeypatch):
+    from ebapf_sim.recording import RerunRecorder, read_recording
 
-    rec = RerunRecorder(tmp_path / "i.rrd", batch_steps=50)
+    out = tmp_path / "i.rrd"
+    rec = RerunRecorder(out, batch_steps=50)
     sent: list[str] = []
-    with pytest.raises(KeyboardInterrupt):
-        run_episode(world_of("paper_collinear"), "apf", params={"max_steps": 120}, recorder=_Interrupting(rec, sent))
-    assert len(sent) == len(set(sent)), "a batch was sent twice"
+    real = rec._channel.send
 
-
-class _Interrupting:
-    """A recorder whose stream raises KeyboardInterrupt in the middle of the first batch's send."""
-
-    def __init__(self, rec, sent):
-        self.rec, self.sent = rec, sent
-
-    def __getattr__(self, name):
-        return getattr(self.rec, name)
-
-    def begin(self, world, meta):
-        self.rec.begin(world, meta)
-        stream, real = self.rec.stream, self.rec.stream.send_columns
-
-        def send(entity, indexes, columns):
-            steps = indexes[0].as_arrow_array().to_pylist()
-            self.sent.append(f"{entity}@{steps[0]}-{steps[-1]}")
-            if len(self.sent) == 3:
+    def send(method, *args):  # Ctrl-C in the middle of the second batch's hand-over
+        if method == "batch" and args[2].steps is not None:
+            rows = args[2].steps.rows
+            sent.append(f"{int(rows[0, 0])}-{int(rows[-1, 0])}")
+            if len(sent) == 2:
                 raise KeyboardInterrupt
-            return real(entity, indexes, columns)
+        return real(method, *args)
 
-        stream.send_columns = send
+    monkeypatch.setattr(rec._channel, "send", send)
+    with pytest.raises(KeyboardInterrupt):
+        run_episode(world_of("paper_collinear"), "apf", params={"max_steps": 120}, recorder=rec)
+    assert sent == ["0-49", "50-99"], sent  # the interrupted batch is lost, not sent again at close
+    data = read_recording(out)  # a valid file with the steps handed over before the interrupt
+    assert data.steps.tolist() == list(range(50))
+    assert [e["kind"] for e in data.events][-1] == "interrupted"
 
 
 def test_interrupt_before_the_recording_began_does_not_claim_a_file(tmp_path, monkeypatch):
@@ -326,7 +319,7 @@ def _ebapf(*args: str, **kw) -> subprocess.Popen:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("delay", [0.4, 0.9])  # during the imports, then (on this machine) around the episode start
 def test_a_signal_at_start_up_is_one_line_and_130(sig, delay):
-    p = _ebapf("run", "paper_wall_gap", "--max-steps", "100000")
+    p = _ebapf("run", "u_trap", "--max-steps", "100000")  # about 1 s to start, 4 more to escape the trap
     time.sleep(delay)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)

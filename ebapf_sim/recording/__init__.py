@@ -102,11 +102,9 @@ depend on wall-clock time, no ``log_time``, no wall time in the properties), so 
 one episode pass ``rerun rrd compare``.
 """
 
-from ebapf_sim.recording.blueprint import build_blueprint
 from ebapf_sim.recording.buffer import BATCH_STEPS
-from ebapf_sim.recording.reader import RecordingData, read_component, read_recording
+from ebapf_sim.recording.channel import WRITER_ENV
 from ebapf_sim.recording.recorder import (
-    APP_ID,
     RecordingPathError,
     RerunRecorder,
     SharedRecording,
@@ -116,6 +114,7 @@ from ebapf_sim.recording.recorder import (
 )
 from ebapf_sim.recording.sink import RecordingWriteError
 from ebapf_sim.recording.style import (
+    APP_ID,
     ENTITY_PATHS,
     FORCE_M_PER_N,
     FORCE_MAX_M,
@@ -129,10 +128,25 @@ from ebapf_sim.recording.style import (
     viridis,
 )
 
+# these import rerun: on first use only (the episode's process never needs rerun to record)
+_LAZY = {"build_blueprint": "blueprint", "RecordingData": "reader", "read_component": "reader",
+         "read_recording": "reader"}
+
 __all__ = [
     "APP_ID", "BATCH_STEPS", "ENTITY_PATHS", "FORCE_MAX_M", "FORCE_M_PER_N", "GRADIENT_REF_N", "METRICS",
-    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "RecordingData", "RecordingPathError", "RecordingWriteError", "RerunRecorder",
-    "SharedRecording",
+    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "WRITER_ENV", "RecordingData", "RecordingPathError", "RecordingWriteError",
+    "RerunRecorder", "SharedRecording",
     "build_blueprint", "check_record_path", "default_record_path", "default_recording_id", "entity_path",
     "force_arrows", "grid_triangles", "read_component", "read_recording", "viridis",
 ]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ebapf_sim.recording' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"ebapf_sim.recording.{module}"), name)
+    globals()[name] = value
+    return value

@@ -34,25 +34,44 @@ class ArrowBatch:
         return self._array
 
 
+def owned(values: np.ndarray, dtype: Any) -> pa.Array:
+    """``values`` (flattened, as ``dtype``) copied into memory of arrow's own: an array whose release does not
+    take the GIL (rerun releases the arrays it was given on its own threads; one backed by numpy memory must
+    take the GIL to let the numpy array go, stalling the writer's Python thread each time)."""
+    flat = np.asarray(values).reshape(-1)
+    dt = np.dtype(dtype)
+    buf = pa.allocate_buffer(flat.size * dt.itemsize)
+    np.frombuffer(buf, dtype=dt)[:] = flat
+    return pa.Array.from_buffers(pa.from_numpy_dtype(dt), flat.size, [None, buf])
+
+
 def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Array:
-    """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32): a copy of ``values``, or with
-    ``copy=False`` (a fresh float32 array of the caller's) the array itself."""
-    flat = (np.array(values, dtype=np.float32) if copy else values).reshape(-1)
-    return pa.FixedSizeListArray.from_arrays(pa.array(flat), type=typ)
+    """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32), a copy of ``values``."""
+    return pa.FixedSizeListArray.from_arrays(owned(values, np.float32), type=typ)
 
 
 def _column(descriptor: Any, array: pa.Array, lengths: np.ndarray | None) -> rr.ComponentColumn:
     """One component column: ``array``'s instances split into rows of ``lengths`` (``None``: one per row)."""
+    return rr.ComponentColumn(descriptor, ArrowBatch(array), offsets=offsets_of(len(array), lengths))
+
+
+def offsets_of(n: int, lengths: np.ndarray | None) -> pa.Array:
+    """The int32 offsets (with the leading 0, arrow's own memory) of rows of ``lengths`` instances (``None``:
+    ``n`` rows of one)."""
     if lengths is None:
-        return rr.ComponentColumn(descriptor, ArrowBatch(array))
-    offsets = np.zeros(lengths.shape[0] + 1, np.int32)
+        return owned(np.arange(n + 1), np.int32)
+    offsets = np.zeros(len(lengths) + 1, np.int32)
     np.cumsum(lengths, out=offsets[1:])
-    return rr.ComponentColumn(descriptor, ArrowBatch(array), offsets=offsets)
+    return owned(offsets, np.int32)
 
 
 def time_columns(steps: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:
-    """The ``step`` and ``sim_time`` index columns (``times`` in seconds)."""
-    return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+    """The ``step`` and ``sim_time`` index columns (``times`` in seconds), in arrow's own memory (see :func:`owned`)."""
+    step, sim = rr.TimeColumn("step", sequence=[]), rr.TimeColumn("sim_time", duration=np.zeros(0))
+    step.times = owned(steps, np.int64)
+    sim.times = owned((np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64), np.int64).view(
+        pa.duration("ns"))
+    return [step, sim]
 
 
 def pairs(descriptor: Any, xy: np.ndarray, lengths: np.ndarray | None = None) -> rr.ComponentColumn:
@@ -68,7 +87,7 @@ def triples(descriptor: Any, xyz: np.ndarray) -> rr.ComponentColumn:
 
 def scalars(descriptor: Any, values: np.ndarray) -> rr.ComponentColumn:
     """One float64 scalar per row (``Scalars:scalars``)."""
-    return _column(descriptor, pa.array(np.array(values, dtype=np.float64)), None)  # a copy
+    return _column(descriptor, owned(values, np.float64), None)  # a copy
 
 
 def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> rr.ComponentColumn:
@@ -92,7 +111,7 @@ def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> rr.Compone
     pts = np.empty((n, rays, 2), np.uint64)  # (start, end) of each beam, as units
     pts[:, :, 0] = units(np.ascontiguousarray(origins, dtype=np.float32))[:, None]
     pts[:, :, 1] = units(np.ascontiguousarray(ends, dtype=np.float32))
-    offsets = np.arange(0, n * rays + 1, rays, dtype=np.int32)
+    offsets = owned(np.arange(0, n * rays + 1, rays), np.int32)
     return rr.ComponentColumn(descriptor, ArrowBatch(_strips(pts.view(np.float32).reshape(-1, 2, 2))),
                               offsets=offsets)
 
@@ -111,5 +130,5 @@ def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedCompone
 def _strips(pts: np.ndarray) -> pa.Array:
     """Two-point strips from their points ``(m, 2, 2)`` (a fresh float32 array: used as it is)."""
     m = pts.shape[0]
-    return pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * m + 1, 2, dtype=np.int32)),
-                                    _fixed(pts.reshape(-1, 2), _PAIR, copy=False), type=_STRIP)
+    return pa.ListArray.from_arrays(owned(np.arange(0, 2 * m + 1, 2), np.int32), _fixed(pts.reshape(-1, 2), _PAIR),
+                                    type=_STRIP)

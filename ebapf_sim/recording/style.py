@@ -10,6 +10,8 @@ import re
 
 import numpy as np
 
+APP_ID = "ebapf_sim"
+"""The application id of every recording."""
 U_MAX_J = 30.0
 """Top of the potential's colour range (J) until the first field image sets it (and when the start's
 potential is not finite); higher values are clipped."""

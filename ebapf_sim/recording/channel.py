@@ -1,0 +1,281 @@
+"""How a recorder's messages reach the :class:`~ebapf_sim.recording.writer.Writer`: a writer process, or
+this process.
+
+By default a recording is written by a **writer process** (:class:`ProcessChannel`), started the first
+time this process records and kept for the next recordings: the episode hands each batch over (pickled, a
+copy of its arrays) and goes on stepping while the writer turns it into columns, encodes and writes them on
+the machine's other core. Rerun is then never imported by the episode's process. ``close`` waits until the
+file is finished (and synced); nothing is lost when the episode's process is interrupted or killed: the
+writer finishes every file it was writing when its input ends. It runs in its own session, so a Ctrl-C at
+the terminal reaches only the episode, which closes its recording as ``interrupted``.
+
+``EBAPF_RECORD_WRITER=inline`` writes in this process instead (:class:`InlineChannel`): the same messages,
+the same file. It is also what happens when no writer process can be started.
+
+Messages are the writer's methods and arguments (see :mod:`ebapf_sim.recording.writer`), pickled with
+protocol 5 and framed by their length; the writer answers a stream's ``error``, ``failed`` and ``closed``
+(its own framed messages), read by a thread of this process.
+"""
+
+from __future__ import annotations
+
+import atexit
+import collections
+import contextlib
+import os
+import pickle
+import struct
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+__all__ = ["WRITER_ENV", "InlineChannel", "ProcessChannel", "channel", "read_frame", "write_frame"]
+
+WRITER_ENV = "EBAPF_RECORD_WRITER"
+"""``process`` (the default) or ``inline``: where recordings are written (see the module's doc)."""
+PENDING_MAX = 64 << 20
+"""Bytes handed over and not yet taken by the writer process before a hand-over waits for it."""
+SCENES_KEPT = 4
+"""Worlds the writer keeps the drawing of (a recorded sweep draws the same world again)."""
+_HEADER = struct.Struct("<Q")
+_PIPE_BYTES = 1 << 20
+
+_lock = threading.Lock()
+_current: dict[str, Any] = {}  # "process" / "inline": this process's channel of that kind
+
+
+def channel() -> InlineChannel | ProcessChannel:
+    """This process's channel to its writer, as :data:`WRITER_ENV` says (started on first use; again after a
+    fork or if it ended). When no writer process can be started, the writer is this process."""
+    kind = "inline" if os.environ.get(WRITER_ENV, "process").strip().lower() == "inline" else "process"
+    with _lock:
+        ch = _current.get(kind)
+        if ch is None or ch.pid != os.getpid() or not ch.alive:
+            ch = None
+            if kind == "process":
+                with contextlib.suppress(OSError):
+                    ch = ProcessChannel()
+            _current[kind] = ch = ch or InlineChannel()
+        return ch
+
+
+class _Replies:
+    """What the writer said of each stream: its first error or failure, and how it closed."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._errors: dict[int, tuple[str, Any]] = {}
+        self._closed: dict[int, Any] = {}
+        self.ended: str | None = None  # the writer has gone: why
+
+    def put(self, kind: str, sid: int, info: Any) -> None:
+        with self._cv:
+            if kind == "closed":
+                self._closed[sid] = info
+                self._errors.pop(sid, None)
+                self._cv.notify_all()
+            else:
+                self._errors.setdefault(sid, (kind, info))
+
+    def end(self, why: str) -> None:
+        with self._cv:
+            self.ended = why
+            self._cv.notify_all()
+
+    def error(self, sid: int) -> tuple[str, Any] | None:
+        """``("error", (errno, strerror))``, ``("failed", text)``, ``("ended", why)`` or ``None``."""
+        e = self._errors.get(sid)
+        if e is None and self.ended is not None:
+            return ("ended", self.ended)
+        return e
+
+    def wait_closed(self, sid: int) -> Any:
+        with self._cv:
+            while sid not in self._closed and self.ended is None:
+                self._cv.wait()
+            if sid in self._closed:
+                return self._closed.pop(sid)
+            return ("ended", self.ended)
+
+
+class _Channel:
+    """What both channels share: stream ids, the scenes the writer holds, the replies."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.replies = _Replies()
+        self._ids = iter(range(1, 1 << 62))
+        self._scenes: collections.OrderedDict[int, None] = collections.OrderedDict()
+        self._order = threading.Lock()  # messages leave in the order they were sent
+
+    alive = True
+
+    def new_stream(self) -> int:
+        with self._order:
+            return next(self._ids)
+
+    def send(self, method: str, *args: Any) -> None:
+        with self._order:
+            self._put(method, args)
+
+    def begin(self, sid: int, root: str, key: int, scene: Any, meta: dict[str, Any]) -> None:
+        """A root's ``begin``, preceded by the world's drawing unless the writer holds it (both sides keep the
+        last :data:`SCENES_KEPT`, in the same order)."""
+        with self._order:
+            if key in self._scenes:
+                self._scenes.move_to_end(key)
+            else:
+                self._scenes[key] = None
+                while len(self._scenes) > SCENES_KEPT:
+                    self._scenes.popitem(last=False)
+                self._put("scene", (key, scene))
+            self._put("begin", (sid, root, key, meta))
+
+    def error(self, sid: int) -> tuple[str, Any] | None:
+        return self.replies.error(sid)
+
+    def close(self, sid: int, remove: bool = False) -> Any:
+        """Finish stream ``sid``'s file and wait for it: ``None``, or what went wrong (see :meth:`_Replies.error`)."""
+        self.send("close", sid, remove)
+        return self.replies.wait_closed(sid)
+
+    def _put(self, method: str, args: tuple) -> None:
+        raise NotImplementedError
+
+
+class InlineChannel(_Channel):
+    """The writer in this process: each message is handled when it is sent."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from ebapf_sim.recording.writer import Writer
+
+        self.writer = Writer(self.replies.put)
+
+    def _put(self, method: str, args: tuple) -> None:
+        getattr(self.writer, method)(*args)
+
+
+class ProcessChannel(_Channel):
+    """A writer process (``python -m ebapf_sim.recording.serve``), fed by a thread of this process."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        here = str(Path(__file__).resolve().parents[2])  # the directory holding this ebapf_sim
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
+        self.proc = subprocess.Popen([sys.executable, "-m", "ebapf_sim.recording.serve"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, bufsize=0, close_fds=True, start_new_session=True,
+                                     env=env)
+        self._out, self._in = self.proc.stdin.fileno(), self.proc.stdout.fileno()
+        with contextlib.suppress(OSError, AttributeError):  # room for a batch or two while the writer is busy
+            import fcntl
+
+            fcntl.fcntl(self._out, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        self._queue: collections.deque[bytes | None] = collections.deque()
+        self._cv = threading.Condition()
+        self._pending = 0
+        self._sender = threading.Thread(target=self._send_loop, name="rrd-writer-feed", daemon=True)
+        self._reader = threading.Thread(target=self._read_loop, name="rrd-writer-replies", daemon=True)
+        self._sender.start()
+        self._reader.start()
+        atexit.register(self.shutdown)
+
+    @property
+    def alive(self) -> bool:
+        return self.replies.ended is None
+
+    def _put(self, method: str, args: tuple) -> None:
+        data = pickle.dumps((method, args), protocol=5)
+        with self._cv:
+            while self._pending > PENDING_MAX and self.replies.ended is None:
+                self._cv.wait()
+            self._queue.append(data)
+            self._pending += len(data)
+            self._cv.notify_all()
+
+    def _send_loop(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    while not self._queue:
+                        self._cv.wait()
+                    data = self._queue.popleft()
+                if data is None:
+                    break
+                write_frame(self._out, data)
+                with self._cv:
+                    self._pending -= len(data)
+                    self._cv.notify_all()
+        except OSError:  # the writer has gone: the reader says why
+            pass
+        finally:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
+
+    def _read_loop(self) -> None:
+        try:
+            while (data := read_frame(self._in)) is not None:
+                self.replies.put(*pickle.loads(data))
+        except (OSError, EOFError, pickle.UnpicklingError):
+            pass
+        status = self.proc.wait()
+        with contextlib.suppress(OSError):
+            self.proc.stdout.close()
+        self.replies.end(f"the recording's writer process ended (exit status {status})")
+        with self._cv:
+            self._cv.notify_all()
+
+    def shutdown(self, timeout: float = 30.0) -> None:
+        """End the writer once it has written what it was given (at exit; it finishes any open file)."""
+        if os.getpid() != self.pid:  # a forked child's copy: the writer is its parent's
+            return
+        with self._cv:
+            self._queue.append(None)
+            self._cv.notify_all()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout)
+        self._reader.join(timeout)
+
+
+def write_frame(fd: int, data: bytes) -> None:
+    """``data`` preceded by its length."""
+    view = memoryview(_HEADER.pack(len(data)) + data) if len(data) < 1 << 16 else None
+    if view is None:
+        _write_all(fd, memoryview(_HEADER.pack(len(data))))
+        view = memoryview(data)
+    _write_all(fd, view)
+
+
+def _write_all(fd: int, view: memoryview) -> None:
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def read_frame(fd: int) -> bytearray | None:
+    """The next framed message, or ``None`` at the end of the input."""
+    head = _read_exactly(fd, _HEADER.size)
+    if head is None:
+        return None
+    (n,) = _HEADER.unpack(head)
+    data = _read_exactly(fd, n) if n else bytearray()
+    if data is None:
+        raise EOFError("the input ended inside a message")
+    return data
+
+
+def _read_exactly(fd: int, n: int) -> bytearray | None:
+    """``n`` bytes, or ``None`` when the input ends before the first (:class:`EOFError` inside them)."""
+    buf = bytearray(n)
+    view = memoryview(buf)
+    got = 0
+    while got < n:
+        k = os.readv(fd, [view[got:]])
+        if k == 0:
+            if got == 0:
+                return None
+            raise EOFError("the input ended inside a message")
+        got += k
+    return buf
