@@ -7,11 +7,19 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-import typer
-from typer._click.exceptions import ClickException, NoArgsIsHelpError
+from ebapf_sim import signals
 
-from ebapf_sim.cli import bench, compare, controllers, run, view, worlds
-from ebapf_sim.signals import cli_exit
+if signals.started_as_cli() and any(a == "--record" or a.startswith("--record=") for a in sys.argv[1:]):
+    # the recording's writer process starts now, and imports rerun while this one loads the simulation
+    from ebapf_sim.recording.channel import channel
+
+    channel()
+
+import typer  # noqa: E402
+from typer._click.exceptions import ClickException, NoArgsIsHelpError  # noqa: E402
+
+from ebapf_sim.cli import bench, compare, controllers, run, view, worlds  # noqa: E402
+from ebapf_sim.signals import cli_exit  # noqa: E402
 
 
 class _App(typer.Typer):

@@ -109,6 +109,7 @@ class _Channel:
         self._ids = iter(range(1, 1 << 62))
         self._scenes: collections.OrderedDict[int, None] = collections.OrderedDict()
         self._order = threading.Lock()  # messages leave in the order they were sent
+        self.open_streams: set[int] = set()  # opened, not closed yet
 
     alive = True
 
@@ -118,6 +119,8 @@ class _Channel:
 
     def send(self, method: str, *args: Any) -> None:
         with self._order:
+            if method == "open":
+                self.open_streams.add(args[0])
             self._put(method, args)
 
     def begin(self, sid: int, root: str, key: int, scene: Any, meta: dict[str, Any]) -> None:
@@ -139,7 +142,10 @@ class _Channel:
     def close(self, sid: int, remove: bool = False) -> Any:
         """Finish stream ``sid``'s file and wait for it: ``None``, or what went wrong (see :meth:`_Replies.error`)."""
         self.send("close", sid, remove)
-        return self.replies.wait_closed(sid)
+        try:
+            return self.replies.wait_closed(sid)
+        finally:
+            self.open_streams.discard(sid)
 
     def _put(self, method: str, args: tuple) -> None:
         raise NotImplementedError
@@ -229,12 +235,15 @@ class ProcessChannel(_Channel):
             self._cv.notify_all()
 
     def shutdown(self, timeout: float = 30.0) -> None:
-        """End the writer once it has written what it was given (at exit; it finishes any open file)."""
+        """End the writer once it has written what it was given (at exit). With a file still open (a recorder
+        never closed) wait until the writer has finished it; otherwise there is nothing to wait for."""
         if os.getpid() != self.pid:  # a forked child's copy: the writer is its parent's
             return
         with self._cv:
             self._queue.append(None)
             self._cv.notify_all()
+        if not self.open_streams:
+            return
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(timeout)
         self._reader.join(timeout)

@@ -168,6 +168,8 @@ class _Stream:
             return
         try:
             fn(*args)
+            if self.stream is not None:  # what this message logged row by row becomes its own chunks now: the
+                self.stream.flush(timeout_sec=0.0)  # chunking follows the messages, not the batcher's timing
         except OSError as exc:  # the file could not even be opened (a full or read-only device)
             if self.sink is None:
                 self.error = exc

@@ -1,0 +1,186 @@
+"""Where recordings are written: the writer process and the inline writer give the same file, the episode's
+process never imports rerun, and every way the episode's process or the writer can end leaves either a valid
+file or no file and one line saying why."""
+
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+
+from ebapf_sim.episode import run_episode
+from ebapf_sim.recording import RecordingWriteError, RerunRecorder, read_recording
+from ebapf_sim.recording import channel as ch
+
+from .test_recording import rerun_binary, verify
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def compare(a, b) -> subprocess.CompletedProcess:
+    return subprocess.run([rerun_binary(), "rrd", "compare", str(a), str(b)], capture_output=True, text=True,
+                          timeout=60)
+
+
+def _env(**extra) -> dict:
+    return dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), **extra)
+
+
+@pytest.mark.parametrize(("world", "controller"), [("paper_wall_gap", "ebapf"), ("u_trap", "ebapf_plus"),
+                                                   ("mover_doorway", "ebapf"), ("robots_junction", "ebapf")])
+def test_the_writer_process_and_the_inline_writer_write_the_same_recording(tmp_path, monkeypatch, world_of, world,
+                                                                           controller):
+    w = world_of(world)
+    files = {}
+    for kind in ("process", "inline"):
+        monkeypatch.setenv(ch.WRITER_ENV, kind)
+        files[kind] = tmp_path / f"{kind}.rrd"
+        rec = RerunRecorder(files[kind], batch_steps=64)
+        assert isinstance(rec._channel, ch.ProcessChannel if kind == "process" else ch.InlineChannel)
+        run_episode(w, controller, seed=1, max_steps=400, recorder=rec)
+    assert verify(files["process"]).returncode == 0
+    done = compare(files["process"], files["inline"])
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_recording_does_not_import_rerun_in_the_episodes_process(tmp_path):
+    out = tmp_path / "r.rrd"
+    script = textwrap.dedent(f"""
+        import sys
+        from ebapf_sim import load_world, run_episode
+        from ebapf_sim.recording import RerunRecorder
+        w = load_world({str(ROOT / 'worlds' / 'paper_collinear.toml')!r})
+        run_episode(w, "apf", seed=0, max_steps=300, recorder=RerunRecorder({str(out)!r}))
+        print(sorted(m for m in ("rerun", "pyarrow") if m in sys.modules))
+    """)
+    done = subprocess.run([sys.executable, "-c", script], env=_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+    assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
+
+
+def test_a_killed_episode_process_leaves_a_valid_file_with_the_steps_handed_over(tmp_path):
+    """SIGKILL: nothing of the episode's process runs any more; the writer finishes the file on its own."""
+    out, flag = tmp_path / "k.rrd", tmp_path / "started"
+    script = textwrap.dedent(f"""
+        import pathlib
+        from ebapf_sim import load_world, run_episode
+        from ebapf_sim.recording import RerunRecorder
+        w = load_world({str(ROOT / 'worlds' / 'u_trap.toml')!r})
+        flag = pathlib.Path({str(flag)!r})
+        def tick(step):
+            if step == 300:
+                flag.touch()
+        run_episode(w, "ebapf", seed=0, max_steps=10**6, params={{"max_equilibria": 0}},
+                    recorder=RerunRecorder({str(out)!r}, batch_steps=100), on_step=tick)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], env=_env())
+    try:
+        deadline = time.time() + 60
+        while not flag.exists():
+            assert proc.poll() is None and time.time() < deadline, "the episode did not start"
+            time.sleep(0.02)
+        time.sleep(0.2)
+        proc.kill()
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.time() + 30  # the writer finishes the file once its input has ended
+    while verify(out).returncode != 0:
+        assert time.time() < deadline, verify(out).stderr
+        time.sleep(0.2)
+    steps = read_recording(out).steps
+    assert len(steps) >= 300 and steps.tolist() == list(range(len(steps)))  # whole batches, in order
+
+
+def test_ctrl_c_at_the_terminal_reaches_the_episode_not_the_writer(tmp_path):
+    """SIGINT to the whole foreground process group (what Ctrl-C does): the command ends as interrupted, 130,
+    and the recording it names is valid (the writer, in its own session, finished it)."""
+    out = tmp_path / "c.rrd"
+    proc = subprocess.Popen([sys.executable, "-m", "ebapf_sim", "run", "u_trap", "--max-steps", "1000000",
+                             "--record", str(out)], env=_env(RERUN_ANALYTICS="0"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(2.5)  # the episode runs (u_trap takes about 5 s)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert " ".join(err.split()) == f"interrupted: the recording {out} keeps the steps so far"  # (wrapped)
+    assert verify(out).returncode == 0
+    data = read_recording(out)
+    assert len(data.steps) > 0 and data.events[-1]["kind"] == "interrupted"
+
+
+def test_a_writer_that_dies_is_one_error_naming_the_file_and_no_file(tmp_path, world_of, monkeypatch):
+    monkeypatch.setenv(ch.WRITER_ENV, "process")
+    out = tmp_path / "d.rrd"
+    rec = RerunRecorder(out, batch_steps=50)
+    writer = rec._channel
+
+    def tick(step):
+        if step == 120:
+            writer.proc.kill()
+            writer.proc.wait()
+            time.sleep(0.2)  # the channel's reader sees the end
+
+    with pytest.raises(RecordingWriteError) as info:
+        run_episode(world_of("paper_collinear"), "apf", seed=0, max_steps=1000, recorder=rec, on_step=tick)
+    message = str(info.value)
+    assert message.startswith(f"{out}: cannot write the recording (the recording's writer process ended")
+    assert "\n" not in message and not out.exists()
+    nxt = RerunRecorder(tmp_path / "next.rrd")  # the next recording starts a new writer
+    assert nxt._channel is not writer and nxt._channel.alive
+    run_episode(world_of("paper_collinear"), "apf", seed=0, max_steps=60, recorder=nxt)
+    assert verify(tmp_path / "next.rrd").returncode == 0
+
+
+def test_recordings_from_several_threads_share_the_writer_and_match_sequential_ones(tmp_path, world_of):
+    w = world_of("paper_collinear")
+    seeds = range(4)
+    for s in seeds:
+        run_episode(w, "ebapf", seed=s, max_steps=200, recorder=RerunRecorder(tmp_path / f"seq{s}.rrd"))
+    threads = [threading.Thread(target=run_episode, args=(w, "ebapf"),
+                                kwargs={"seed": s, "max_steps": 200,
+                                        "recorder": RerunRecorder(tmp_path / f"par{s}.rrd")}) for s in seeds]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    for s in seeds:
+        done = compare(tmp_path / f"seq{s}.rrd", tmp_path / f"par{s}.rrd")
+        assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_frames_survive_any_length_and_split_reads(tmp_path):
+    r, w = os.pipe()
+    sizes = [0, 1, 7, 65535, 65536, 65537, 3 << 20]
+    payloads = [os.urandom(n) for n in sizes]
+
+    def feed():
+        for p in payloads:
+            ch.write_frame(w, p)
+        os.close(w)
+
+    t = threading.Thread(target=feed)
+    t.start()
+    got = []
+    while (frame := ch.read_frame(r)) is not None:
+        got.append(bytes(frame))
+    t.join()
+    os.close(r)
+    assert got == payloads
+    r, w = os.pipe()  # a message cut short is an error, not a shorter message
+    os.write(w, (100).to_bytes(8, "little") + b"x" * 10)
+    os.close(w)
+    with pytest.raises(EOFError):
+        ch.read_frame(r)
+    os.close(r)
