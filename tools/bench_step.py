@@ -22,11 +22,16 @@ an unrecorded one; the median of ``--repeats`` pairs) and ``record_us_per_step``
 to a step (the difference of the two wall times over the steps, median). ``--record-only`` measures
 just these (and the file's size), not the step figures. ``--record-parts`` (with either) adds where the
 recorded episode's extra time goes (``record_parts_us``, us per step of the episode, median of
-``--repeats`` pairs): ``begin`` and ``end`` (the file finalised), ``images`` (the controller computing the
+``--repeats`` pairs): ``begin`` (opening the recording), ``images`` (the controller computing the
 field images), ``steps`` (the episode's recording work of each step: the step record, buffering, keeping
-images, events and sources), ``batches`` (building and sending the ``send_columns`` batches, also the last
-ones from ``end``), and ``other``, the rest of the difference to the unrecorded episode (the step itself
-slowed down by the recording's work between its phases).
+images, events and sources), ``batches`` (handing the batches over to the writer, also the last one
+from ``end``), ``end`` (the final events and pose, the result), ``wait`` (waiting for the writer to finish
+the file after the last hand-over), and ``other``, the rest of the difference to the unrecorded episode (the
+step itself slowed down by the recording's work between its phases, and by the writer on the other core).
+The figures are the recorded run's after a first one that started the writer process;
+``record_first_extra_s`` is what that first one added, start-up included. ``writer_cpu_us_per_step`` is the
+writer process's CPU time per step (its work, beside the episode's). ``--writer inline`` measures the
+recording written in the episode's own process (``EBAPF_RECORD_WRITER=inline``).
 
 With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
 importing numba, importing the package's step modules, the compiled kernels' first call when they
@@ -167,12 +172,14 @@ def full_field_us(world: WorldSpec, steps: int, repeats: int = 5) -> float:
 
 
 def record_parts(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
-    """Where a recorded episode's extra time goes (us per step; see the module's doc), each recorded run
-    right after an unrecorded one. Subclasses time the recorder's ``begin``, ``end`` and batch sending and
-    the controller's ``field_image``, and the episode's ``_record`` is wrapped for the run: the library
-    carries no timing code. Each part is its own time (a batch sent from ``end`` counts as ``batches``)."""
+    """Where a recorded episode's extra time goes in the episode's process (us per step; see the module's doc),
+    each recorded run right after an unrecorded one. Subclasses time the recorder's ``begin``, ``end`` and
+    hand-overs and the controller's ``field_image``, the episode's ``_record`` and the channel's ``close`` (the
+    wait for the writer) are wrapped for the run: the library carries no timing code. Each part is its own
+    time (a hand-over from ``end`` counts as ``batches``, the wait in ``end`` as ``wait``)."""
     from ebapf_sim.episode import Episode
     from ebapf_sim.recording import RerunRecorder
+    from ebapf_sim.recording import channel as ch
 
     acc: dict[str, float] = {}
     inner = [0.0]  # time spent in timed calls below the current one
@@ -200,10 +207,12 @@ def record_parts(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]
     class TimedController(base):
         field_image = timed("images", base.field_image)
 
-    original = Episode._record
+    original, close = Episode._record, ch._Channel.close
     parts: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        run_timed(world, steps, recorder=RerunRecorder(Path(tmp) / "warm.rrd"))  # the writer has started
         Episode._record = timed("steps", original)
+        ch._Channel.close = timed("wait", close)
         try:
             for k in range(repeats):
                 plain = run_timed(world, steps)[1]
@@ -215,27 +224,49 @@ def record_parts(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]
                 for name, seconds in acc.items():
                     parts.setdefault(name, []).append(seconds / max(res.steps, 1) * 1e6)
         finally:
-            Episode._record = original
-    names = ("begin", "end", "images", "steps", "batches", "other")
+            Episode._record, ch._Channel.close = original, close
+    names = ("begin", "images", "steps", "batches", "end", "wait", "other")
     return {name: round(statistics.median(parts.get(name, [0.0])), 1) for name in names}
 
 
-def record_cost(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
-    """Recorded / unrecorded wall time of the same episode (whole call, file finalised), in pairs run in turn."""
-    from ebapf_sim.recording import RerunRecorder
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of a process so far (Linux; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    ratios, extra, sizes = [], [], []
+
+def record_cost(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
+    """Recorded / unrecorded wall time of the same episode (whole call, file finalised), in pairs run in turn,
+    after a first recorded run that starts the writer (its extra time is ``record_first_extra_s``); and the
+    writer process's CPU time per step (``writer_cpu_us_per_step``, ``null`` for the inline writer)."""
+    from ebapf_sim.recording import RerunRecorder
+    from ebapf_sim.recording import channel as ch
+
+    ratios, extra, sizes, cpu = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
+        plain = run_timed(world, steps)[1]
+        first = run_timed(world, steps, recorder=RerunRecorder(Path(tmp) / "first.rrd"))[1]
+        writer = ch.channel()
+        pid = writer.proc.pid if isinstance(writer, ch.ProcessChannel) else None
         for k in range(repeats):
             plain = run_timed(world, steps)[1]
             path = Path(tmp) / f"bench{k}.rrd"
+            c0 = _cpu_s(pid) if pid else math.nan
             rec, res = run_timed(world, steps, recorder=RerunRecorder(path))[1:]
+            if pid:
+                cpu.append((_cpu_s(pid) - c0) / max(res.steps, 1) * 1e6)
             ratios.append(rec / plain)
             extra.append((rec - plain) / max(res.steps, 1) * 1e6)
             sizes.append(path.stat().st_size)
     return {"record_ratio": round(statistics.median(ratios), 3),
             "record_us_per_step": round(statistics.median(extra), 1),
-            "record_mb": round(statistics.median(sizes) / 1e6, 2)}
+            "record_mb": round(statistics.median(sizes) / 1e6, 2),
+            "record_first_extra_s": round(first - plain, 3),
+            "writer": "process" if pid else "inline",
+            "writer_cpu_us_per_step": round(statistics.median(cpu), 1) if cpu else None}
 
 
 _FIRST_RUN = """
@@ -297,11 +328,15 @@ def main() -> None:
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
     ap.add_argument("--record-only", action="store_true", help="measure only the recording's cost")
     ap.add_argument("--record-parts", action="store_true", help="with --record(-only): where its time goes")
+    ap.add_argument("--writer", choices=("process", "inline"), default=None,
+                    help="where recordings are written (default: EBAPF_RECORD_WRITER, else the writer process)")
     ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
     ap.add_argument("--first-run", action="store_true", help="also measure import, compile and cache-load costs")
     ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
     ap.add_argument("--controllers", default="apf,ebapf,ebapf_plus", help="with --world: controllers to time")
     args = ap.parse_args()
+    if args.writer:
+        os.environ["EBAPF_RECORD_WRITER"] = args.writer
     if args.world is not None:
         world_report(args)
         return

@@ -1,15 +1,23 @@
-"""Rerun recordings of episodes (``.rrd`` files): the only package that imports rerun.
+"""Rerun recordings of episodes (``.rrd`` files): the only package that imports rerun, and only where a
+recording is written.
 
-Modules: :mod:`~ebapf_sim.recording.recorder` (the writers, stream setup, path check),
-:mod:`~ebapf_sim.recording.buffer` (what waits for the next batch: steps, images, events, sources),
-:mod:`~ebapf_sim.recording.columns` and :mod:`~ebapf_sim.recording.template` (building the ``send_columns``
-columns), :mod:`~ebapf_sim.recording.blueprint`
-(the viewer layout), :mod:`~ebapf_sim.recording.style` (entity paths, colours, scales, field
-sub-grids) and :mod:`~ebapf_sim.recording.reader` (reading files back). Everything public is
-importable from here.
+Modules, in the episode's process (no rerun): :mod:`~ebapf_sim.recording.recorder` (the recorders, the
+path check), :mod:`~ebapf_sim.recording.buffer` (what waits for the next hand-over: steps, images, events,
+sources, drawings), :mod:`~ebapf_sim.recording.channel` (how hand-overs reach the writer) and
+:mod:`~ebapf_sim.recording.style` (entity paths, colours, scales, field sub-grids). Where the file is written
+(the writer process, :mod:`~ebapf_sim.recording.serve`, or this process): :mod:`~ebapf_sim.recording.writer`
+(streams, files, static world, properties), :mod:`~ebapf_sim.recording.encode`,
+:mod:`~ebapf_sim.recording.columns` and :mod:`~ebapf_sim.recording.template` (the ``send_columns``
+columns), :mod:`~ebapf_sim.recording.sink` (the file) and :mod:`~ebapf_sim.recording.blueprint` (the viewer
+layout). :mod:`~ebapf_sim.recording.reader` reads files back. Everything public is importable from here
+(the names that need rerun on first use).
 
-:class:`RerunRecorder` implements the :class:`~ebapf_sim.types.Recorder` protocol. Each episode
-gets its own explicit ``rr.RecordingStream`` (no global rerun state, so parallel workers each write
+:class:`RerunRecorder` implements the :class:`~ebapf_sim.types.Recorder` protocol. It keeps each step in
+plain arrays and hands them over every :data:`BATCH_STEPS` steps to a **writer process**, started the first
+time a process records and kept for its next recordings, which builds the columns, encodes and writes the
+file on the machine's other core while the episode goes on (``EBAPF_RECORD_WRITER=inline``: in the episode's
+own process, the same file). ``end()``/``close()`` return when the file is finished and synced. Each
+episode gets its own explicit ``rr.RecordingStream`` (no global rerun state, so parallel workers each write
 their own file), saved to the file before anything is logged, with a blueprint embedded so that
 ``rerun FILE.rrd`` opens ready to read. :class:`SharedRecording` puts several episodes (e.g. the
 controllers of ``ebapf compare``) under one stream, each below its own entity root.
@@ -81,9 +89,11 @@ at ``steps-1``.
 
 Sizes: about 1.2 KB per step with 36 rays, plus about 50 KB per field image (5,000 steps of
 ``u_trap`` with EB-APF: 6 MB). Everything is streamed: per-step data, and the images, events and source
-changes of those steps, leave memory every :data:`BATCH_STEPS` steps (as ``send_columns`` chunks, each row
-what logging it alone would have held), images also when
-:data:`~ebapf_sim.recording.buffer.FRAMES_MAX` are waiting.
+changes of those steps, leave the episode's process every :data:`BATCH_STEPS` steps (images also when
+:data:`~ebapf_sim.recording.buffer.FRAMES_MAX` are waiting) and the writer sends them as ``send_columns``
+chunks of :data:`~ebapf_sim.recording.writer.CHUNK_STEPS` steps, each row what logging it alone would have
+held. A process that is killed loses at most the steps it had not handed over: the writer finishes every
+file it was writing when its input ends.
 
 Images: cell ``(iy, ix)`` of a field or of the grid is pixel (row ``iy``, column ``ix``); the
 image's own ``Transform3D(translation=[x0, y0, 0], scale=[cell, cell, 1])`` puts it over
@@ -97,9 +107,9 @@ view's origin is ``/field/surface``, so the flip does not apply there.
 Precision: rerun stores positions as float32, so a trajectory read back equals
 ``trajectory.astype(np.float32)`` exactly; scalars are float64 and round-trip exactly.
 
-Determinism: the same episode gives the same recording (fixed recording id, chunking that does not
-depend on wall-clock time, no ``log_time``, no wall time in the properties), so two recordings of
-one episode pass ``rerun rrd compare``.
+Determinism: the same episode gives the same recording (fixed recording id, chunking that follows the
+steps and the writer's messages, not wall-clock time, no ``log_time``, no wall time in the properties),
+written by the writer process or inline, so two recordings of one episode pass ``rerun rrd compare``.
 """
 
 from ebapf_sim.recording.buffer import BATCH_STEPS

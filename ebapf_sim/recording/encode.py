@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from ebapf_sim.recording import columns as col
@@ -21,6 +22,36 @@ from ebapf_sim.recording.template import Template
 
 Batch = tuple[str, list[rr.TimeColumn], list[rr.ComponentColumn]]
 """``(entity, index columns, component columns)``: the arguments of one ``send_columns`` call."""
+
+
+class _Joined:
+    """An index or component column made of several pieces' arrow arrays joined (what ``send_columns`` asks of
+    a column: its name or descriptor, and its arrow array)."""
+
+    __slots__ = ("_array", "_name")
+
+    def __init__(self, name: Any, array: Any):
+        self._name, self._array = name, array
+
+    def timeline_name(self) -> Any:
+        return self._name
+
+    def component_descriptor(self) -> Any:
+        return self._name
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def joined(pieces: list[tuple[list, list]]) -> tuple[list, list]:
+    """The index and component columns of several ``send_columns`` calls of one entity, as those of one call
+    (row after row, in order; every piece has the same columns)."""
+    first_idx, first_cols = pieces[0]
+    indexes = [_Joined(c.timeline_name(), pa.concat_arrays([p[0][i].as_arrow_array() for p in pieces]))
+               for i, c in enumerate(first_idx)]
+    columns = [_Joined(c.component_descriptor(), pa.concat_arrays([p[1][i].as_arrow_array() for p in pieces]))
+               for i, c in enumerate(first_cols)]
+    return indexes, columns
 
 
 def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:

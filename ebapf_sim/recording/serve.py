@@ -10,6 +10,7 @@ exits. Ctrl-C is ignored: the episode's process decides when a recording ends.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -30,11 +31,17 @@ def main() -> int:
 
     def report(kind: str, sid: int, info: object) -> None:
         data = pickle.dumps((kind, sid, info), protocol=5)
-        with lock:
+        with lock, contextlib.suppress(OSError):  # nobody listens any more: the files are finished all the same
             write_frame(out, data)
 
     writer = Writer(report)
-    while (data := read_frame(0)) is not None:
+    while True:
+        try:
+            data = read_frame(0)
+        except (EOFError, OSError):  # the sender died inside a message: the rest is lost, the files are kept
+            data = None
+        if data is None:
+            break
         method, args = pickle.loads(data)
         try:
             getattr(writer, method)(*args)

@@ -59,6 +59,9 @@ from ebapf_sim.recording.template import Template
 
 FLUSH_NUM_ROWS = 256
 """Rows the stream's batcher holds before it writes a chunk (see :func:`new_stream`)."""
+CHUNK_STEPS = 1000
+"""Steps whose columns are joined into one chunk per entity (fewer, larger chunks: rerun's cost, the file's
+size and its footer index, held in memory until the file is closed, grow with the number of chunks)."""
 _EVENT_LEVELS = {"equilibrium": rr.TextLogLevel.WARN, "contact": rr.TextLogLevel.ERROR,
                  "gave_up": rr.TextLogLevel.WARN, "timeout": rr.TextLogLevel.WARN,
                  "interrupted": rr.TextLogLevel.WARN}
@@ -192,6 +195,12 @@ class _Stream:
     def close(self, remove: bool) -> Any:
         """Disconnect and finish the file; what went wrong, if anything (see the module's doc)."""
         remove = remove or self.failure is not None
+        if self.stream is not None and not remove:
+            try:
+                for r in self.roots.values():
+                    r.send()
+            except Exception:  # the writer's own failure: no file claims to be good
+                self.failure, remove = traceback.format_exc(), True
         if self.stream is not None:
             with contextlib.suppress(Exception):
                 self.stream.disconnect()
@@ -223,6 +232,8 @@ class _Root:
         self.lw = 0.02
         self.templates: encode.FrameTemplates | None = None
         self.surfaces = encode.Surfaces()
+        self.pending: dict[tuple[str, str], list[tuple[list, list]]] = {}  # (entity, kind) -> columns waiting
+        self.waiting = 0  # steps waiting
 
     def _p(self, key: str) -> str:
         return entity_path(key, self.root)
@@ -293,30 +304,46 @@ class _Root:
 
     # -- batches ----------------------------------------------------------------------------------
     def batch(self, b: Batch) -> None:
-        """Send a hand-over: the images (first: they give the rows their surfaces), the controller drawings, the
-        steps, the events, the sources, the movers."""
+        """Take a hand-over: its columns are built now and wait, with those of the hand-overs before, until
+        :data:`CHUNK_STEPS` steps are waiting (then :meth:`send` sends one chunk per entity); the controller
+        drawings are logged now. The images come first: they give the rows their surfaces."""
         root, surfaces = self.root, self.surfaces
-        out: list[encode.Batch] = []
         for frames in b.frames:
-            out += encode.frame_batches(frames, self._templates(frames), root, surfaces, self.surface)
-        self._send(out)
+            self._keep(encode.frame_batches(frames, self._templates(frames), root, surfaces, self.surface))
         for step, time_s, kind, name, value in b.viz:
             self._log_viz(step, time_s, kind, name, value)
         if b.steps is not None:
-            self._send(encode.step_batches(b.steps, root, surfaces))
+            self._keep(encode.step_batches(b.steps, root, surfaces))
             surfaces.next_batch()
+            self.waiting += b.steps.rows.shape[0]
         events = [(step, t, {"text": text, "level": _EVENT_LEVELS.get(kind, rr.TextLogLevel.INFO), "kind": kind})
                   for step, t, text, kind in b.events]
-        self._send(encode.row_batch(self._p("events"), _T_EVENT, events, extra="kind"))
-        self._send(encode.row_batch(self._p("sources"), _T_SOURCES,
+        self._keep(encode.row_batch(self._p("events"), _T_EVENT, events, extra="kind"))
+        self._keep(encode.row_batch(self._p("sources"), _T_SOURCES,
                                     [(step, t, {"positions": f["positions"], "labels": f["labels"]})
                                      for step, t, f in b.sources]))
-        self._send(encode.row_batch(self._p("source_radius"), _T_SOURCE_RADII,
+        self._keep(encode.row_batch(self._p("source_radius"), _T_SOURCE_RADII,
                                     [(step, t, {"centers": f["centers"], "half_sizes": f["half_sizes"]})
                                      for step, t, f in b.sources]))
-        self._send(encode.row_batch(self._p("sources"), _T_CLEAR, [(step, t, {}) for step, t in b.source_clears]))
+        self._keep(encode.row_batch(self._p("sources"), _T_CLEAR, [(step, t, {}) for step, t in b.source_clears]),
+                   kind="clear")
         if b.movers:
-            self._send_movers(b.movers)
+            self._keep(self._mover_batches(b.movers))
+        if self.waiting >= CHUNK_STEPS:
+            self.send()
+
+    def _keep(self, batches: Any, kind: str = "") -> None:
+        skip = "" if self.surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
+        for entity, indexes, columns in batches:
+            if entity != skip:
+                self.pending.setdefault((entity, kind), []).append((indexes, columns))
+
+    def send(self) -> None:
+        """Send what waits, one ``send_columns`` chunk per entity (its pieces' columns joined)."""
+        pending, self.pending, self.waiting = self.pending, {}, 0
+        for (entity, _), pieces in pending.items():
+            indexes, columns = pieces[0] if len(pieces) == 1 else encode.joined(pieces)
+            self.s.send_columns(entity, indexes, columns)
 
     def _templates(self, frames: Any) -> encode.FrameTemplates:
         """The templates of ``frames``' shape (static transforms logged when the shape is new)."""
@@ -333,20 +360,16 @@ class _Root:
         self.templates = t = encode.FrameTemplates(g, frames.u_max)
         return t
 
-    def _send(self, batches: Any) -> None:
-        skip = "" if self.surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
-        for entity, indexes, columns in batches:
-            if entity != skip:
-                self.s.send_columns(entity, indexes, columns)
-
-    def _send_movers(self, rows: list[tuple]) -> None:
+    def _mover_batches(self, rows: list[tuple]) -> list[encode.Batch]:
         steps = np.array([r[0] for r in rows], np.int64)
         times = np.array([r[1] for r in rows], np.float64)
         pos = np.stack([r[2] for r in rows])  # (T, M, 2)
-        index = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        out = []
         for m in range(pos.shape[1]):
             xyz = np.column_stack([pos[:, m, :], np.zeros(len(rows))])
-            self.s.send_columns(f"{self._p('movers')}/{m}", index, rr.Transform3D.columns(translation=xyz))
+            out.append((f"{self._p('movers')}/{m}", col.time_columns(steps, times),
+                        list(rr.Transform3D.columns(translation=xyz))))
+        return out
 
     def _log_viz(self, step: int, time_s: float, kind: str, name: str, value: Any) -> None:
         """A controller's drawing (``ControlTrace.viz``) under ``/controller/NAME``: circles as ``Ellipses2D``,
