@@ -1,4 +1,4 @@
-"""The artificial potential field: pure numpy (and one compiled kernel for the display image), no physics.
+"""The artificial potential field: pure numpy (and compiled kernels for the display image), no physics.
 
 Potentials (``d`` = distance to the goal, ``rho`` = clearance = distance to the nearest known
 obstacle cell centre minus the robot radius):
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -91,18 +92,6 @@ def khatib(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, floa
     a = 1.0 / rho_c - 1.0 / rho0
     slope = -k * a / (rho_c * rho_c)
     return 0.5 * k * a * a + slope * (rho - rho_c), slope
-
-
-def khatib_array(rho: np.ndarray, k: float, rho0: float, rho_c: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised :func:`khatib`."""
-    r = np.maximum(rho, rho_c)
-    a = np.where(rho < rho0, 1.0 / r - 1.0 / rho0, 0.0)
-    u = 0.5 * k * a * a
-    du = -k * a / (r * r)
-    below = rho < rho_c
-    if below.any():
-        u = np.where(below, u + du * (rho - rho_c), u)
-    return u, du
 
 
 @lru_cache(maxsize=64)
@@ -227,11 +216,12 @@ class PotentialField:
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
         The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
         (sources move it, the map does not always change; a map that only gains cells is updated from
-        its new cells); both are only evaluated within reach. Every pixel is what :meth:`sample` gives at
-        its cell centre: the repulsion comes from the same nearest known cell (:class:`_KnownCells`, with
-        :meth:`OccupancyGrid.nearest`'s tie-breaking).
+        its new cells); both are only evaluated within reach, and kept in float64 with their float32
+        rounding. Every pixel is what :meth:`sample` gives at its cell centre: the repulsion comes from
+        the same nearest known cell (:class:`_KnownCells`, with :meth:`OccupancyGrid.nearest`'s
+        tie-breaking); the sources are added to the float64 images where they reach, and only those
+        pixels rounded again (:func:`_add_sources`).
         """
-        p = self.params
         c = grid.cell_m
         st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
         rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
@@ -239,34 +229,34 @@ class PotentialField:
         known = self._attraction_image(grid, goal, rows_f, cols_f)
         if grid.n_occupied:
             known = self._known_image(grid, known, rows_f, cols_f, st)
-        out = [a.astype(np.float32) for a in known]  # (the cached images are not changed)
-        boxes = []  # the samples each source reaches: rows r0:r1, columns k0:k1
-        for s in sources:
-            reach = s.influence_m + self.radius
-            k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
-            k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, cols_f.shape[0])
-            r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
-            r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, rows_f.shape[0])
-            if k0 < k1 and r0 < r1:
-                boxes.append((s, r0, r1, k0, k1))
-        if boxes:  # add the sources in float64 where any reaches, then round those pixels again
-            br0, br1 = min(b[1] for b in boxes), max(b[2] for b in boxes)
-            bk0, bk1 = min(b[3] for b in boxes), max(b[4] for b in boxes)
-            u, fx, fy = (a[br0:br1, bk0:bk1].copy() for a in known)
-            for s, r0, r1, k0, k1 in boxes:
-                rr, kk = np.mgrid[r0:r1, k0:k1]
-                rr, kk = rr.ravel(), kk.ravel()
-                ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
-                oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
-                rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, p.rho_min_m)
-                self._add_radial(u, fx, fy, rr - br0, kk - bk0, ox, oy, s.gain, s.influence_m, rho_c)
-            for image, part in zip(out, (u, fx, fy), strict=True):
-                image[br0:br1, bk0:bk1] = part  # float64 -> float32, as astype rounds
+        out = [plane.copy() for plane in known.f32]  # (the cached images are not changed)
+        if sources:
+            boxes, terms = self._source_boxes(grid, sources, rows_f.shape[0], cols_f.shape[0], st)
+            if boxes.shape[0]:
+                _add_sources(known.f64, *out, boxes, terms, rows_f, cols_f, grid.x0, grid.y0, c, self.radius)
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=out[0], fx=out[1], fy=out[2], x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
 
-    def _known_image(self, grid: OccupancyGrid, att: tuple[np.ndarray, ...], rows_f: np.ndarray,
-                     cols_f: np.ndarray, st: int) -> tuple[np.ndarray, ...]:
+    def _source_boxes(self, grid: OccupancyGrid, sources: tuple[VirtualSource, ...], n_rows: int, n_cols: int,
+                      st: int) -> tuple[np.ndarray, np.ndarray]:
+        """The sources that reach a sample, in order: ``boxes[s] = (r0, r1, k0, k1)``, the samples (rows
+        ``r0:r1``, columns ``k0:k1``) within reach, and ``terms[s] = (x, y, gain, influence_m, rho_c)``."""
+        c = grid.cell_m
+        boxes, terms = [], []
+        for s in sources:
+            reach = s.influence_m + self.radius
+            k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
+            k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, n_cols)
+            r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
+            r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, n_rows)
+            if k0 < k1 and r0 < r1:
+                boxes.append((r0, r1, k0, k1))
+                rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, self.params.rho_min_m)
+                terms.append((s.position[0], s.position[1], s.gain, s.influence_m, rho_c))
+        return np.array(boxes, np.int64).reshape(-1, 4), np.array(terms, np.float64).reshape(-1, 5)
+
+    def _known_image(self, grid: OccupancyGrid, att: _Planes, rows_f: np.ndarray, cols_f: np.ndarray,
+                     st: int) -> _Planes:
         """``(U, Fx, Fy)`` of the attraction ``att`` plus the known cells' repulsion at the samples ``rows_f x
         cols_f`` (every ``st``-th cell), cached per map version (and attraction)."""
         known = getattr(self, "_known", None)
@@ -275,23 +265,8 @@ class PotentialField:
             known = self._known = _KnownCells(grid, rows_f, cols_f, st, self.radius, p.kr, p.rho0_m, p.rho_min_m)
         return known.total(att)
 
-    def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                    ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
-        """Add a Khatib term around points at offsets ``(ox, oy)`` from the distinct cells ``(rows, cols)``.
-
-        ``u``, ``fx`` and ``fy`` are this module's own C-contiguous images (updated through flat views).
-        """
-        dist = np.hypot(ox, oy)
-        ur, du = khatib_array(dist - self.radius, k, rho0, rho_c)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
-        at = rows * u.shape[1] + cols  # the cells as flat indices (distinct): one gather-add per image
-        u.reshape(-1)[at] += ur
-        fx.reshape(-1)[at] += g * ox
-        fy.reshape(-1)[at] += g * oy
-
     def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray, rows_f: np.ndarray,
-                          cols_f: np.ndarray) -> tuple[np.ndarray, ...]:
+                          cols_f: np.ndarray) -> _Planes:
         key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, rows_f.shape[0], cols_f.shape[0],
                float(goal[0]), float(goal[1]))
         cached = getattr(self, "_att_cache", None)
@@ -304,9 +279,21 @@ class PotentialField:
         d = np.hypot(dx, dy)
         u, du = capped_quadratic_array(d, p.ka, p.d_max_m, p.q_n)
         scale = np.where(d <= p.d_max_m, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
-        images = (u, -scale * dx, -scale * dy)
+        images = _Planes.of(np.stack((u, -scale * dx, -scale * dy)))
         self._att_cache = (key, images)
         return images
+
+
+class _Planes(NamedTuple):
+    """Images ``(U, Fx, Fy)``, stacked as planes ``[0]``, ``[1]``, ``[2]``: ``f64``, and ``f32``, the same rounded to
+    float32 as :meth:`PotentialField.image` returns them (kept, so that unchanged pixels are not rounded again)."""
+
+    f64: np.ndarray
+    f32: np.ndarray
+
+    @staticmethod
+    def of(f64: np.ndarray) -> _Planes:
+        return _Planes(f64, f64.astype(np.float32))
 
 
 class _KnownCells:
@@ -318,8 +305,7 @@ class _KnownCells:
     cells added since the last update, each of which can only change the samples within ``n`` cells of it
     (:func:`_nearest_update`); any other change (a forgetting map clears cells) is recomputed whole. The
     Khatib term is then evaluated where the nearest cell changed, with :meth:`PotentialField.sample`'s
-    operations (``khatib``, then ``-du * offset / dist``), so each pixel is that sample's repulsion, bit for
-    bit.
+    operations (:func:`_repulsion_at`), so each pixel is that sample's repulsion, bit for bit.
     """
 
     def __init__(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray, st: int, radius: float,
@@ -338,22 +324,21 @@ class _KnownCells:
         self.cx, self.cy = np.empty(size), np.empty(size)
         self._changed = np.empty(size, np.int64)  # scratch: the samples an update changed
         self._mark = np.zeros(size, bool)
-        self.images = (np.zeros(shape), np.zeros(shape), np.zeros(shape))  # U_rep, Fx, Fy
-        self._total: tuple[np.ndarray, ...] = ()  # the attraction _att plus images
-        self._att: tuple[np.ndarray, ...] | None = None
+        self.images = np.zeros((3, *shape))  # U_rep, Fx, Fy
+        self._total: _Planes | None = None  # the attraction _att plus images
+        self._att: _Planes | None = None
         self.version = -1
         self.cells = 0  # the grid's occupied cells taken in (hits-only: a prefix of occupied_centers)
 
-    def total(self, att: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    def total(self, att: _Planes) -> _Planes:
         """``(U, Fx, Fy)``: the attraction images ``att`` plus the known cells' repulsion of the grid's current
-        map, added anew only where the repulsion changed (all of it for another attraction)."""
+        map, added (and rounded) anew only where the repulsion changed (all of it for another attraction)."""
         changed = self.update()
         if att is not self._att or changed is None:
-            self._total = tuple(a + r for a, r in zip(att, self.images, strict=True))
+            self._total = _Planes.of(att.f64 + self.images)
             self._att = att
         elif changed.shape[0]:
-            for total, a, r in zip(self._total, att, self.images, strict=True):
-                total.reshape(-1)[changed] = a.reshape(-1)[changed] + r.reshape(-1)[changed]
+            _sum_at(changed, att.f64, self.images, self._total.f64, self._total.f32)
         return self._total
 
     def update(self) -> np.ndarray | None:
@@ -364,35 +349,22 @@ class _KnownCells:
             return self._changed[:0]
         state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
         if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
-            ix, iy = g.cell_of(g.occupied_centers[self.cells:])
-            m = _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, iy, ix, *state,
-                                self._changed, self._mark)
+            m = _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, g.nx, g.ny,
+                                g.occupied_centers[self.cells:], *state, self._changed, self._mark)
         else:  # the whole map
             by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
             n = self.n
             y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
             self.key[:] = n * n + 1  # no cell
-            for image in self.images:
-                image[:] = 0.0
+            self.images[:] = 0.0
             m = _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, *state,
                                self._changed)
         changed = self._changed[:m].copy()
-        self._repulsion_at(changed)
+        _repulsion_at(changed, self.x, self.y, self.cx, self.cy, self.d2, self.radius, self.kr, self.rho0,
+                      self.rho_min, self.images)
         whole = self.version < 0 or g.forget
         self.version, self.cells = g.version, g.n_occupied
         return None if whole else changed
-
-    def _repulsion_at(self, at: np.ndarray) -> None:
-        """The Khatib term at the samples ``at`` (flat indices), from their nearest cells."""
-        ox, oy = self.x[at] - self.cx[at], self.y[at] - self.cy[at]
-        dist = np.sqrt(self.d2[at])
-        ur, du = khatib_array(dist - self.radius, self.kr, self.rho0, self.rho_min)
-        push = (du != 0.0) & (dist > 0.0)  # sample(): no push beyond reach, nor on the cell itself
-        safe = np.where(push, dist, 1.0)
-        u, fx, fy = (image.reshape(-1) for image in self.images)
-        u[at] = ur
-        fx[at] = np.where(push, -du * ox / safe, 0.0)
-        fy[at] = np.where(push, -du * oy / safe, 0.0)
 
 
 # -- compiled kernels (display only) --------------------------------------------------------------------
@@ -480,19 +452,22 @@ def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np
 
 @njit
 def _nearest_update(rows: np.ndarray, cols: np.ndarray, st: int, n: int, gx0: float, gy0: float, cell: float,
-                    new_iy: np.ndarray, new_ix: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
+                    nx: int, ny: int, new: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
                     bcol: np.ndarray, bx: np.ndarray, by: np.ndarray, changed: np.ndarray,
                     mark: np.ndarray) -> int:  # pragma: no cover - compiled
-    """Take the new occupied cells ``(new_iy, new_ix)`` into the samples' nearest cells kept by
+    """Take the new occupied cells, whose centres are the rows of ``new``, into the samples' nearest cells kept by
     :func:`_nearest_known` (the same arrays, candidates and comparison): each new cell is compared with the
     best cell of every sample within ``n`` cells of it. The samples are every ``st``-th row and column
-    (``rows[i] == i * st``). Writes the samples that changed to ``changed[:m]`` (each once; ``mark`` is all
-    False on entry and on return) and returns ``m``."""
+    (``rows[i] == i * st``) of an ``ny x nx`` grid. Writes the samples that changed to ``changed[:m]`` (each
+    once; ``mark`` is all False on entry and on return) and returns ``m``."""
     limit = n * n
     ncols = cols.shape[0]
+    inv = 1.0 / cell
     m = 0
-    for t in range(new_iy.shape[0]):
-        ci, cj = new_iy[t], new_ix[t]
+    for t in range(new.shape[0]):
+        # the cell holding the centre, as OccupancyGrid.cell_of finds it (truncated, then clipped)
+        cj = min(max(int((new[t, 0] - gx0) * inv), 0), nx - 1)
+        ci = min(max(int((new[t, 1] - gy0) * inv), 0), ny - 1)
         cx = gx0 + (cj + 0.5) * cell
         cy = gy0 + (ci + 0.5) * cell
         i0, i1 = max(-((n - ci) // st), 0), min((ci + n) // st + 1, rows.shape[0])  # rows ci - n .. ci + n
@@ -569,3 +544,87 @@ def _columns_to_nearest(up: np.ndarray, down: np.ndarray, n: int, out: np.ndarra
     for c in range(w - 1, -1, -1):
         d = 0 if min(up[c], down[c]) <= n else min(d + 1, far)
         out[c] = min(out[c], d)
+
+
+@njit
+def _khatib_at(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, float]:  # pragma: no cover
+    """:func:`khatib`'s ``(U, dU/drho)`` at clearance ``rho``, as the display image computes it: the same
+    values, except that beyond ``rho0`` the derivative is ``-0.0`` (it is ``-k * 0 / r**2``), so that a term
+    out of reach still adds ``+-0.0`` to a pixel exactly as the image always has."""
+    r = max(rho, rho_c)
+    a = 1.0 / r - 1.0 / rho0 if rho < rho0 else 0.0
+    u = 0.5 * k * a * a
+    du = -k * a / (r * r)
+    if rho < rho_c:  # the tangent continuation
+        u = u + du * (rho - rho_c)
+    return u, du
+
+
+@njit
+def _repulsion_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, d2: np.ndarray,
+                  radius: float, k: float, rho0: float, rho_min: float,
+                  images: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The known cells' Khatib term at the samples ``at`` (flat indices into the samples ``(x, y)``), from their
+    nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to the planes ``U, Fx, Fy`` of
+    ``images``: :meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``, with no push beyond reach
+    (``du == 0``) nor on the cell itself."""
+    u, fx, fy = images[0].reshape(-1), images[1].reshape(-1), images[2].reshape(-1)
+    for t in range(at.shape[0]):
+        f = at[t]
+        ox, oy = x[f] - cx[f], y[f] - cy[f]
+        dist = math.sqrt(d2[f])
+        ur, du = _khatib_at(dist - radius, k, rho0, rho_min)
+        push = du != 0.0 and dist > 0.0
+        u[f] = ur
+        fx[f] = -du * ox / dist if push else 0.0
+        fy[f] = -du * oy / dist if push else 0.0
+
+
+@njit
+def _sum_at(at: np.ndarray, a: np.ndarray, b: np.ndarray, total: np.ndarray,
+            rounded: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``total = a + b`` and ``rounded`` = ``total`` in float32, at the samples ``at`` (flat indices) of each of
+    the three planes."""
+    size = a.shape[1] * a.shape[2]
+    for plane in range(3):
+        a1, b1 = a[plane].reshape(size), b[plane].reshape(size)
+        t1, r1 = total[plane].reshape(size), rounded[plane].reshape(size)
+        for t in range(at.shape[0]):
+            f = at[t]
+            t1[f] = a1[f] + b1[f]
+            r1[f] = np.float32(t1[f])
+
+
+@njit
+def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, boxes: np.ndarray,
+                 terms: np.ndarray, rows: np.ndarray, cols: np.ndarray, gx0: float, gy0: float, cell: float,
+                 radius: float) -> None:  # pragma: no cover - compiled
+    """Add the virtual sources to the float64 image planes ``known`` (U, Fx, Fy) where they reach, and write
+    those pixels, rounded to float32, into ``u``, ``fx``, ``fy`` (which hold ``known`` rounded elsewhere).
+
+    Source ``s`` is ``terms[s] = (x, y, gain, influence_m, rho_c)`` and reaches the samples ``boxes[s] =
+    (r0, r1, k0, k1)`` (rows ``r0:r1``, columns ``k0:k1``; sample ``(r, k)`` is the centre of cell ``(rows[r],
+    cols[k])``). Every pixel of a box gets, source after source, its :func:`_khatib_at` term at clearance
+    ``dist - radius``: ``U += u``, ``F += -du / dist * offset`` (nothing at the source itself), ``offset`` being
+    the sample's from the source and ``dist`` its length. The pixels of the boxes' bounding box are rounded
+    again (those no source reaches are rounded to what they hold).
+    """
+    r_lo, r_hi, k_lo, k_hi = boxes[0, 0], boxes[0, 1], boxes[0, 2], boxes[0, 3]
+    for s in range(1, boxes.shape[0]):
+        r_lo, r_hi = min(r_lo, boxes[s, 0]), max(r_hi, boxes[s, 1])
+        k_lo, k_hi = min(k_lo, boxes[s, 2]), max(k_hi, boxes[s, 3])
+    for r in range(r_lo, r_hi):
+        y = gy0 + (rows[r] + 0.5) * cell
+        for k in range(k_lo, k_hi):
+            x = gx0 + (cols[k] + 0.5) * cell
+            su, sfx, sfy = known[0, r, k], known[1, r, k], known[2, r, k]
+            for s in range(boxes.shape[0]):
+                if boxes[s, 0] <= r < boxes[s, 1] and boxes[s, 2] <= k < boxes[s, 3]:
+                    ox, oy = x - terms[s, 0], y - terms[s, 1]
+                    dist = math.hypot(ox, oy)
+                    us, du = _khatib_at(dist - radius, terms[s, 2], terms[s, 3], terms[s, 4])
+                    g = -du / dist if dist > 0.0 else 0.0
+                    su += us
+                    sfx += g * ox
+                    sfy += g * oy
+            u[r, k], fx[r, k], fy[r, k] = np.float32(su), np.float32(sfx), np.float32(sfy)
