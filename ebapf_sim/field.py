@@ -147,6 +147,9 @@ class PotentialField:
         self.radius = float(robot_radius_m)
         self.source_fmax_n = float(source_fmax_n)
         self._search_m = params.rho0_m + self.radius
+        # the display image's caches: the samples and their attraction; the known cells' repulsion
+        self._att_cache: tuple[tuple, tuple[np.ndarray, np.ndarray, _Planes]] | None = None
+        self._known: _KnownCells | None = None
 
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
@@ -214,7 +217,7 @@ class PotentialField:
         The samples are the cell centres, or with ``max_side`` those of every ``stride``-th cell,
         ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
-        The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
+        The attraction is cached per (grid geometry, stride, goal) and the obstacle repulsion per map version
         (sources move it, the map does not always change; a map that only gains cells is updated from
         its new cells); both are only evaluated within reach, and kept in float64 with their float32
         rounding. Every pixel is what :meth:`sample` gives at its cell centre: the repulsion comes from
@@ -224,64 +227,49 @@ class PotentialField:
         """
         c = grid.cell_m
         st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
-        rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
-        cols_f = np.arange(0, grid.nx, st)
-        known = self._attraction_image(grid, goal, rows_f, cols_f)
+        rows_f, cols_f, known = self._attraction_image(grid, goal, st)
         if grid.n_occupied:
             known = self._known_image(grid, known, rows_f, cols_f, st)
         out = [plane.copy() for plane in known.f32]  # (the cached images are not changed)
         if sources:
-            boxes, terms = self._source_boxes(grid, sources, rows_f.shape[0], cols_f.shape[0], st)
-            if boxes.shape[0]:
-                _add_sources(known.f64, *out, boxes, terms, rows_f, cols_f, grid.x0, grid.y0, c, self.radius)
+            rho_min = self.params.rho_min_m
+            terms = np.array([(s.position[0], s.position[1], s.gain, s.influence_m,
+                               saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, rho_min))
+                              for s in sources])
+            _add_sources(known.f64, *out, terms, rows_f, cols_f, st, grid.x0, grid.y0, c, self.radius)
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=out[0], fx=out[1], fy=out[2], x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
-
-    def _source_boxes(self, grid: OccupancyGrid, sources: tuple[VirtualSource, ...], n_rows: int, n_cols: int,
-                      st: int) -> tuple[np.ndarray, np.ndarray]:
-        """The sources that reach a sample, in order: ``boxes[s] = (r0, r1, k0, k1)``, the samples (rows
-        ``r0:r1``, columns ``k0:k1``) within reach, and ``terms[s] = (x, y, gain, influence_m, rho_c)``."""
-        c = grid.cell_m
-        boxes, terms = [], []
-        for s in sources:
-            reach = s.influence_m + self.radius
-            k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
-            k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, n_cols)
-            r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
-            r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, n_rows)
-            if k0 < k1 and r0 < r1:
-                boxes.append((r0, r1, k0, k1))
-                rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, self.params.rho_min_m)
-                terms.append((s.position[0], s.position[1], s.gain, s.influence_m, rho_c))
-        return np.array(boxes, np.int64).reshape(-1, 4), np.array(terms, np.float64).reshape(-1, 5)
 
     def _known_image(self, grid: OccupancyGrid, att: _Planes, rows_f: np.ndarray, cols_f: np.ndarray,
                      st: int) -> _Planes:
         """``(U, Fx, Fy)`` of the attraction ``att`` plus the known cells' repulsion at the samples ``rows_f x
         cols_f`` (every ``st``-th cell), cached per map version (and attraction)."""
-        known = getattr(self, "_known", None)
+        known = self._known
         if known is None or known.grid is not grid or known.st != st:
             p = self.params
             known = self._known = _KnownCells(grid, rows_f, cols_f, st, self.radius, p.kr, p.rho0_m, p.rho_min_m)
         return known.total(att)
 
-    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray, rows_f: np.ndarray,
-                          cols_f: np.ndarray) -> _Planes:
-        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, rows_f.shape[0], cols_f.shape[0],
-               float(goal[0]), float(goal[1]))
-        cached = getattr(self, "_att_cache", None)
+    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray,
+                          st: int) -> tuple[np.ndarray, np.ndarray, _Planes]:
+        """``(rows, cols, images)``: the fine-cell rows and columns of the samples (every ``st``-th cell) and
+        the attraction there, cached per (grid geometry, ``st``, goal)."""
+        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, st, float(goal[0]), float(goal[1]))
+        cached = self._att_cache
         if cached is not None and cached[0] == key:
             return cached[1]
         p = self.params
         c = grid.cell_m
+        rows_f = np.arange(0, grid.ny, st)
+        cols_f = np.arange(0, grid.nx, st)
         X, Y = np.meshgrid(grid.x0 + (cols_f + 0.5) * c, grid.y0 + (rows_f + 0.5) * c)
         dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
         u, du = capped_quadratic_array(d, p.ka, p.d_max_m, p.q_n)
         scale = np.where(d <= p.d_max_m, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
         images = _Planes.of(np.stack((u, -scale * dx, -scale * dy)))
-        self._att_cache = (key, images)
-        return images
+        self._att_cache = (key, (rows_f, cols_f, images))
+        return rows_f, cols_f, images
 
 
 class _Planes(NamedTuple):
@@ -293,6 +281,7 @@ class _Planes(NamedTuple):
 
     @staticmethod
     def of(f64: np.ndarray) -> _Planes:
+        """The planes ``f64`` and their rounding."""
         return _Planes(f64, f64.astype(np.float32))
 
 
@@ -564,61 +553,64 @@ def _khatib_at(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, 
 def _repulsion_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, d2: np.ndarray,
                   radius: float, k: float, rho0: float, rho_min: float,
                   images: np.ndarray) -> None:  # pragma: no cover - compiled
-    """The known cells' Khatib term at the samples ``at`` (flat indices into the samples ``(x, y)``), from their
-    nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to the planes ``U, Fx, Fy`` of
-    ``images``: :meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``, with no push beyond reach
-    (``du == 0``) nor on the cell itself."""
-    u, fx, fy = images[0].reshape(-1), images[1].reshape(-1), images[2].reshape(-1)
+    """The known cells' Khatib term at the samples ``at`` (flat indices into the samples ``(x, y)``: pixel
+    ``divmod(f, width)``), from their nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to
+    the planes ``U, Fx, Fy`` of ``images``: :meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``,
+    with no push beyond reach (``du == 0``) nor on the cell itself."""
     for t in range(at.shape[0]):
         f = at[t]
+        i, j = divmod(f, images.shape[2])
         ox, oy = x[f] - cx[f], y[f] - cy[f]
         dist = math.sqrt(d2[f])
         ur, du = _khatib_at(dist - radius, k, rho0, rho_min)
         push = du != 0.0 and dist > 0.0
-        u[f] = ur
-        fx[f] = -du * ox / dist if push else 0.0
-        fy[f] = -du * oy / dist if push else 0.0
+        images[0, i, j] = ur
+        images[1, i, j] = -du * ox / dist if push else 0.0
+        images[2, i, j] = -du * oy / dist if push else 0.0
 
 
 @njit
 def _sum_at(at: np.ndarray, a: np.ndarray, b: np.ndarray, total: np.ndarray,
             rounded: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``total = a + b`` and ``rounded`` = ``total`` in float32, at the samples ``at`` (flat indices) of each of
-    the three planes."""
-    size = a.shape[1] * a.shape[2]
-    for plane in range(3):
-        a1, b1 = a[plane].reshape(size), b[plane].reshape(size)
-        t1, r1 = total[plane].reshape(size), rounded[plane].reshape(size)
-        for t in range(at.shape[0]):
-            f = at[t]
-            t1[f] = a1[f] + b1[f]
-            r1[f] = np.float32(t1[f])
+    """``total = a + b``, and ``rounded`` = ``total`` in float32, at the pixels ``at`` (flat indices: pixel
+    ``divmod(f, width)``) of each plane."""
+    for t in range(at.shape[0]):
+        i, j = divmod(at[t], a.shape[2])
+        for plane in range(a.shape[0]):
+            total[plane, i, j] = a[plane, i, j] + b[plane, i, j]
+            rounded[plane, i, j] = np.float32(total[plane, i, j])
 
 
 @njit
-def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, boxes: np.ndarray,
-                 terms: np.ndarray, rows: np.ndarray, cols: np.ndarray, gx0: float, gy0: float, cell: float,
+def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, terms: np.ndarray,
+                 rows: np.ndarray, cols: np.ndarray, st: int, gx0: float, gy0: float, cell: float,
                  radius: float) -> None:  # pragma: no cover - compiled
     """Add the virtual sources to the float64 image planes ``known`` (U, Fx, Fy) where they reach, and write
     those pixels, rounded to float32, into ``u``, ``fx``, ``fy`` (which hold ``known`` rounded elsewhere).
 
-    Source ``s`` is ``terms[s] = (x, y, gain, influence_m, rho_c)`` and reaches the samples ``boxes[s] =
-    (r0, r1, k0, k1)`` (rows ``r0:r1``, columns ``k0:k1``; sample ``(r, k)`` is the centre of cell ``(rows[r],
-    cols[k])``). Every pixel of a box gets, source after source, its :func:`_khatib_at` term at clearance
-    ``dist - radius``: ``U += u``, ``F += -du / dist * offset`` (nothing at the source itself), ``offset`` being
-    the sample's from the source and ``dist`` its length. The pixels of the boxes' bounding box are rounded
-    again (those no source reaches are rounded to what they hold).
+    Source ``s`` is ``terms[s] = (x, y, gain, influence_m, rho_c)``; sample ``(r, k)`` is the centre of cell
+    ``(rows[r], cols[k])``, every ``st``-th cell of a grid of ``cell``-sized cells from ``(gx0, gy0)``. Every
+    sample within a source's reach ``influence_m + radius`` along both axes (its box, :func:`_source_box`)
+    gets, source after source, its :func:`_khatib_at` term at clearance ``dist - radius``: ``U += u``,
+    ``F += -du / dist * offset`` (nothing at the source itself), ``offset`` being the sample's from the source
+    and ``dist`` its length. The pixels of the boxes' bounding box are rounded again (those no source
+    reaches are rounded to what they hold).
     """
-    r_lo, r_hi, k_lo, k_hi = boxes[0, 0], boxes[0, 1], boxes[0, 2], boxes[0, 3]
-    for s in range(1, boxes.shape[0]):
-        r_lo, r_hi = min(r_lo, boxes[s, 0]), max(r_hi, boxes[s, 1])
-        k_lo, k_hi = min(k_lo, boxes[s, 2]), max(k_hi, boxes[s, 3])
+    n = terms.shape[0]
+    boxes = np.empty((n, 4), np.int64)  # rows r0:r1, columns k0:k1
+    r_lo, r_hi, k_lo, k_hi = rows.shape[0], 0, cols.shape[0], 0
+    for s in range(n):
+        r0, r1, k0, k1 = _source_box(terms[s, 0], terms[s, 1], terms[s, 3] + radius, rows.shape[0],
+                                     cols.shape[0], st, gx0, gy0, cell)
+        boxes[s, 0], boxes[s, 1], boxes[s, 2], boxes[s, 3] = r0, r1, k0, k1
+        if r0 < r1 and k0 < k1:
+            r_lo, r_hi, k_lo, k_hi = min(r_lo, r0), max(r_hi, r1), min(k_lo, k0), max(k_hi, k1)
     for r in range(r_lo, r_hi):
         y = gy0 + (rows[r] + 0.5) * cell
         for k in range(k_lo, k_hi):
             x = gx0 + (cols[k] + 0.5) * cell
             su, sfx, sfy = known[0, r, k], known[1, r, k], known[2, r, k]
-            for s in range(boxes.shape[0]):
+            for s in range(n):
                 if boxes[s, 0] <= r < boxes[s, 1] and boxes[s, 2] <= k < boxes[s, 3]:
                     ox, oy = x - terms[s, 0], y - terms[s, 1]
                     dist = math.hypot(ox, oy)
@@ -628,3 +620,16 @@ def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarra
                     sfx += g * ox
                     sfy += g * oy
             u[r, k], fx[r, k], fy[r, k] = np.float32(su), np.float32(sfx), np.float32(sfy)
+
+
+@njit
+def _source_box(x: float, y: float, reach: float, n_rows: int, n_cols: int, st: int, gx0: float, gy0: float,
+                cell: float) -> tuple[int, int, int, int]:  # pragma: no cover - compiled
+    """``(r0, r1, k0, k1)``: the samples (rows ``r0:r1``, columns ``k0:k1``, clipped to the image; empty when
+    none) within ``reach`` of ``(x, y)`` along each axis."""
+    step = cell * st
+    k0 = max(math.ceil((x - reach - gx0) / step), 0)
+    k1 = min(math.floor((x + reach - gx0) / step) + 1, n_cols)
+    r0 = max(math.ceil((y - reach - gy0) / step), 0)
+    r1 = min(math.floor((y + reach - gy0) / step) + 1, n_rows)
+    return r0, r1, k0, k1
