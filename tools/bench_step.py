@@ -255,10 +255,13 @@ grid.integrate(sen.scan(np.array([2.0, 2.0]), 0.0))
 grid.nearest(2.0, 2.0, 1.0)
 t3 = time.perf_counter()
 from ebapf_sim.field import FieldParams, PotentialField  # the recording's field image: its kernels
+from ebapf_sim.types import VirtualSource
 field = PotentialField(FieldParams(), robot_radius_m=0.2)
 field.image(grid, np.array([3.5, 3.5]))
-grid.mark_points(np.array([[1.0, 1.0]]))
-field.image(grid, np.array([3.5, 3.5]))
+grid.mark_points(np.array([[1.0, 1.0]]))  # a map that gains cells, and a source
+source = VirtualSource(ident=0, position=(2.0, 1.0), spawn_point=(2.0, 2.0), radius_m=1.0, gain=5.0, influence_m=2.5,
+                       born_step=0)
+field.image(grid, np.array([3.5, 3.5]), (source,))
 t4 = time.perf_counter()
 print(json.dumps({"import_numba_s": t1 - t0, "import_step_modules_s": t2 - t1, "first_kernel_calls_s": t3 - t2,
                   "first_images_s": t4 - t3}))
