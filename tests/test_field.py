@@ -231,6 +231,45 @@ def test_every_image_pixel_is_the_sample_at_its_cell_centre_even_at_ties(max_sid
     assert ties > 0.2 * img.u.size  # the lattice makes ties common
 
 
+def test_image_pixels_are_samples_with_several_overlapping_sources():
+    """Sources that overlap, reach in from off the map, sit on a sampled cell's centre or reach no sample at all
+    (saturating ones too): every pixel is still ``sample`` at its cell centre, before and after the map gains
+    cells, and the sources never stay in the cached images. (No sample lies in the last half cell of a source's
+    reach below or left of it: see the next test.)"""
+    g = OccupancyGrid((-1.3, 0.7, 11.3, 11.0), 0.1)  # 126 x 103 cells -> every 2nd cell
+    rng = np.random.default_rng(12)
+    g.mark_points(rng.uniform((0.0, 1.0), (10.0, 10.5), size=(40, 2)))
+
+    def source(ident, position, gain, influence_m):
+        return VirtualSource(ident=ident, position=position, spawn_point=position, radius_m=1.0, gain=gain,
+                             influence_m=influence_m, born_step=0)
+
+    on_sample = tuple(float(v) for v in g.center(2 * 20, 2 * 25))
+    sources = (source(0, (4.0, 6.0), 4.0, 2.5), source(1, (5.23, 5.13), 2.0, 1.5), source(2, (-2.5, 3.03), 6.0, 2.0),
+               source(3, on_sample, 3.0, 1.05), source(4, (30.0, 30.0), 4.0, 2.5))
+    f = field(source_fmax_n=2.0)
+    img = f.image(g, GOAL, sources, max_side=64)
+    assert img.u.shape == (52, 63)
+    _assert_pixels_are_samples(f, g, img, 2, sources)
+    g.mark_points(rng.uniform((0.0, 1.0), (10.0, 10.5), size=(10, 2)))
+    img = f.image(g, GOAL, sources[1:], max_side=64)
+    _assert_pixels_are_samples(f, g, img, 2, sources[1:])
+    plain, fresh = f.image(g, GOAL, max_side=64), field(source_fmax_n=2.0).image(g, GOAL, max_side=64)
+    for a, b in ((plain.u, fresh.u), (plain.fx, fresh.fx), (plain.fy, fresh.fy)):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.xfail(reason="known: a source's box starts at the first sample whose cell corner (not centre) is within "
+                          "reach, so the samples in the last half cell of reach below and left of it miss its term")
+def test_image_source_reaches_the_samples_in_the_last_half_cell_of_its_reach():
+    src = VirtualSource(ident=0, position=(5.05, 5.05), spawn_point=(5.05, 5.05), radius_m=1.0, gain=4.0,
+                        influence_m=0.97, born_step=0)  # reach 1.22 m; the cell centre 1.2 m below is within it
+    f = field()
+    s = f.sample(5.05, 3.85, empty_grid(), GOAL, (src,))
+    assert s.u_src > 0.0
+    assert f.image(empty_grid(), GOAL, (src,)).u[38, 50] == np.float32(s.u)
+
+
 def test_image_of_a_growing_map_is_kept_exact_cell_by_cell():
     """A map that gains cells between images (lattice ties, several batches of cells) gives the image a fresh
     field computes for the final map, and every pixel is still the sample at its cell centre."""
