@@ -294,7 +294,7 @@ class _KnownCells:
     cells added since the last update, each of which can only change the samples within ``n`` cells of it
     (:func:`_nearest_update`); any other change (a forgetting map clears cells) is recomputed whole. The
     Khatib term is then evaluated where the nearest cell changed, with :meth:`PotentialField.sample`'s
-    operations (:func:`_repulsion_at`), so each pixel is that sample's repulsion, bit for bit.
+    operations (:func:`_known_at`), so each pixel is that sample's repulsion, bit for bit.
     """
 
     def __init__(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray, st: int, radius: float,
@@ -321,39 +321,40 @@ class _KnownCells:
 
     def total(self, att: _Planes) -> _Planes:
         """``(U, Fx, Fy)``: the attraction images ``att`` plus the known cells' repulsion of the grid's current
-        map, added (and rounded) anew only where the repulsion changed (all of it for another attraction)."""
-        changed = self.update()
-        if att is not self._att or changed is None:
-            self._total = _Planes.of(att.f64 + self.images)
-            self._att = att
-        elif changed.shape[0]:
-            _sum_at(changed, att.f64, self.images, self._total.f64, self._total.f32)
+        map. The repulsion, the sums and their rounding are updated where the nearest cell changed (the sums
+        everywhere for another attraction, and everything when the map is taken in whole)."""
+        g = self.grid
+        moved = g.version != self.version
+        whole = moved and (self.version < 0 or g.forget)  # else only new cells since: the samples near them
+        if whole:
+            self.key[:] = self.n * self.n + 1  # no cell: no repulsion until one is found
+            self.images[:] = 0.0
+        if whole or att is not self._att:
+            self._total, self._att = _Planes.of(att.f64 + self.images), att
+        if moved:
+            m = self._nearest_whole() if whole else self._nearest_new()
+            _known_at(self._changed[:m], self.x, self.y, self.cx, self.cy, self.d2, self.radius, self.kr,
+                      self.rho0, self.rho_min, self.images, att.f64, self._total.f64, self._total.f32)
+            self.version, self.cells = g.version, g.n_occupied
         return self._total
 
-    def update(self) -> np.ndarray | None:
-        """Follow the grid to its current map; the samples whose repulsion changed (flat indices; ``None``:
-        maybe any, the map was taken in whole)."""
+    def _nearest_new(self) -> int:
+        """Take the cells added since the last update into the samples' nearest cells; the changed samples are
+        ``_changed[:m]`` (``m`` returned)."""
         g = self.grid
-        if g.version == self.version:
-            return self._changed[:0]
-        state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
-        if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
-            m = _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, g.nx, g.ny,
-                                g.occupied_centers[self.cells:], *state, self._changed, self._mark)
-        else:  # the whole map
-            by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
-            n = self.n
-            y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
-            self.key[:] = n * n + 1  # no cell
-            self.images[:] = 0.0
-            m = _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, *state,
-                               self._changed)
-        changed = self._changed[:m].copy()
-        _repulsion_at(changed, self.x, self.y, self.cx, self.cy, self.d2, self.radius, self.kr, self.rho0,
-                      self.rho_min, self.images)
-        whole = self.version < 0 or g.forget
-        self.version, self.cells = g.version, g.n_occupied
-        return None if whole else changed
+        return _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, g.nx, g.ny,
+                               g.occupied_centers[self.cells:], self.key, self.d2, self.row, self.col, self.cx,
+                               self.cy, self._changed, self._mark)
+
+    def _nearest_whole(self) -> int:
+        """Find every sample's nearest cell in the whole map (``key`` reset beforehand); the samples that have one
+        are ``_changed[:m]`` (``m`` returned)."""
+        g = self.grid
+        by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
+        n = self.n
+        y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
+        return _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, self.key,
+                              self.d2, self.row, self.col, self.cx, self.cy, self._changed)
 
 
 # -- compiled kernels (display only) --------------------------------------------------------------------
@@ -550,13 +551,14 @@ def _khatib_at(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, 
 
 
 @njit
-def _repulsion_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, d2: np.ndarray,
-                  radius: float, k: float, rho0: float, rho_min: float,
-                  images: np.ndarray) -> None:  # pragma: no cover - compiled
-    """The known cells' Khatib term at the samples ``at`` (flat indices into the samples ``(x, y)``: pixel
-    ``divmod(f, width)``), from their nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to
-    the planes ``U, Fx, Fy`` of ``images``: :meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``,
-    with no push beyond reach (``du == 0``) nor on the cell itself."""
+def _known_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, d2: np.ndarray,
+              radius: float, k: float, rho0: float, rho_min: float, images: np.ndarray, att: np.ndarray,
+              total: np.ndarray, rounded: np.ndarray) -> None:  # pragma: no cover - compiled
+    """At the samples ``at`` (flat indices into the samples ``(x, y)``: pixel ``divmod(f, width)``): the known
+    cells' Khatib term from their nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to
+    the planes ``U, Fx, Fy`` of ``images`` (:meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``,
+    with no push beyond reach (``du == 0``) nor on the cell itself); then ``total = att + images`` there, and
+    ``rounded`` = ``total`` in float32."""
     for t in range(at.shape[0]):
         f = at[t]
         i, j = divmod(f, images.shape[2])
@@ -567,17 +569,8 @@ def _repulsion_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, 
         images[0, i, j] = ur
         images[1, i, j] = -du * ox / dist if push else 0.0
         images[2, i, j] = -du * oy / dist if push else 0.0
-
-
-@njit
-def _sum_at(at: np.ndarray, a: np.ndarray, b: np.ndarray, total: np.ndarray,
-            rounded: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``total = a + b``, and ``rounded`` = ``total`` in float32, at the pixels ``at`` (flat indices: pixel
-    ``divmod(f, width)``) of each plane."""
-    for t in range(at.shape[0]):
-        i, j = divmod(at[t], a.shape[2])
-        for plane in range(a.shape[0]):
-            total[plane, i, j] = a[plane, i, j] + b[plane, i, j]
+        for plane in range(3):
+            total[plane, i, j] = att[plane, i, j] + images[plane, i, j]
             rounded[plane, i, j] = np.float32(total[plane, i, j])
 
 
