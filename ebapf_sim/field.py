@@ -583,7 +583,7 @@ def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarra
 
     Source ``s`` is ``terms[s] = (x, y, gain, influence_m, rho_c)``; sample ``(r, k)`` is the centre of cell
     ``(rows[r], cols[k])``, every ``st``-th cell of a grid of ``cell``-sized cells from ``(gx0, gy0)``. Every
-    sample within a source's reach ``influence_m + radius`` along both axes (its box, :func:`_source_box`)
+    sample of a source's box (about its reach ``influence_m + radius`` along both axes: :func:`_source_box`)
     gets, source after source, its :func:`_khatib_at` term at clearance ``dist - radius``: ``U += u``,
     ``F += -du / dist * offset`` (nothing at the source itself), ``offset`` being the sample's from the source
     and ``dist`` its length. The pixels of the boxes' bounding box are rounded again (those no source
@@ -619,7 +619,12 @@ def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarra
 def _source_box(x: float, y: float, reach: float, n_rows: int, n_cols: int, st: int, gx0: float, gy0: float,
                 cell: float) -> tuple[int, int, int, int]:  # pragma: no cover - compiled
     """``(r0, r1, k0, k1)``: the samples (rows ``r0:r1``, columns ``k0:k1``, clipped to the image; empty when
-    none) within ``reach`` of ``(x, y)`` along each axis."""
+    none) whose cell's lower-left corner is within ``reach`` of ``(x, y)`` along each axis.
+
+    Corners, not centres: below and left of the source this leaves out the samples whose centre lies in the
+    last half cell of ``reach`` (so a few pixels there miss the source's small outermost term; kept as the
+    image has always had it, see tests/test_field.py's xfail).
+    """
     step = cell * st
     k0 = max(math.ceil((x - reach - gx0) / step), 0)
     k1 = min(math.floor((x + reach - gx0) / step) + 1, n_cols)
