@@ -1,4 +1,4 @@
-"""The artificial potential field: pure numpy (and one compiled kernel for the display image), no physics.
+"""The artificial potential field: pure numpy (and compiled kernels for the display image), no physics.
 
 Potentials (``d`` = distance to the goal, ``rho`` = clearance = distance to the nearest known
 obstacle cell centre minus the robot radius):
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -93,18 +94,6 @@ def khatib(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, floa
     return 0.5 * k * a * a + slope * (rho - rho_c), slope
 
 
-def khatib_array(rho: np.ndarray, k: float, rho0: float, rho_c: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised :func:`khatib`."""
-    r = np.maximum(rho, rho_c)
-    a = np.where(rho < rho0, 1.0 / r - 1.0 / rho0, 0.0)
-    u = 0.5 * k * a * a
-    du = -k * a / (r * r)
-    below = rho < rho_c
-    if below.any():
-        u = np.where(below, u + du * (rho - rho_c), u)
-    return u, du
-
-
 @lru_cache(maxsize=64)
 def saturation_clearance(k: float, rho0: float, fmax: float, rho_min: float) -> float:
     """Clearance at which the Khatib force ``k*(1/rho - 1/rho0)/rho**2`` equals ``fmax``."""
@@ -158,6 +147,9 @@ class PotentialField:
         self.radius = float(robot_radius_m)
         self.source_fmax_n = float(source_fmax_n)
         self._search_m = params.rho0_m + self.radius
+        # the display image's caches: the samples and their attraction; the known cells' repulsion
+        self._att_cache: tuple[tuple, tuple[np.ndarray, np.ndarray, _Planes]] | None = None
+        self._known: _KnownCells | None = None
 
     # -- attraction ---------------------------------------------------------------------------
     def attractive(self, x: float, y: float, goal: np.ndarray) -> tuple[float, float, float]:
@@ -225,88 +217,72 @@ class PotentialField:
         The samples are the cell centres, or with ``max_side`` those of every ``stride``-th cell,
         ``stride = ceil(max(nx, ny) / max_side)`` (with :data:`IMAGE_SIDE`: 2 for a 20 m world at
         0.1 m): pixel ``(r, k)`` is exactly the field at the centre of cell ``(r * stride, k * stride)``.
-        The attraction is cached per (grid geometry, goal) and the obstacle repulsion per map version
+        The attraction is cached per (grid geometry, stride, goal) and the obstacle repulsion per map version
         (sources move it, the map does not always change; a map that only gains cells is updated from
-        its new cells); both are only evaluated within reach. Every pixel is what :meth:`sample` gives at
-        its cell centre: the repulsion comes from the same nearest known cell (:class:`_KnownCells`, with
-        :meth:`OccupancyGrid.nearest`'s tie-breaking).
+        its new cells); both are only evaluated within reach, and kept in float64 with their float32
+        rounding. Every pixel is what :meth:`sample` gives at its cell centre: the repulsion comes from
+        the same nearest known cell (:class:`_KnownCells`, with :meth:`OccupancyGrid.nearest`'s
+        tie-breaking); the sources are added to the float64 images where they reach, and only those
+        pixels rounded again (:func:`_add_sources`).
         """
-        p = self.params
         c = grid.cell_m
         st = 1 if max_side is None else max(1, math.ceil(max(grid.nx, grid.ny) / max_side))
-        rows_f = np.arange(0, grid.ny, st)  # fine-cell rows and columns of the samples
-        cols_f = np.arange(0, grid.nx, st)
-        known = self._attraction_image(grid, goal, rows_f, cols_f)
+        rows_f, cols_f, known = self._attraction_image(grid, goal, st)
         if grid.n_occupied:
             known = self._known_image(grid, known, rows_f, cols_f, st)
-        out = [a.astype(np.float32) for a in known]  # (the cached images are not changed)
-        boxes = []  # the samples each source reaches: rows r0:r1, columns k0:k1
-        for s in sources:
-            reach = s.influence_m + self.radius
-            k0 = max(math.ceil((s.position[0] - reach - grid.x0) / (c * st)), 0)
-            k1 = min(math.floor((s.position[0] + reach - grid.x0) / (c * st)) + 1, cols_f.shape[0])
-            r0 = max(math.ceil((s.position[1] - reach - grid.y0) / (c * st)), 0)
-            r1 = min(math.floor((s.position[1] + reach - grid.y0) / (c * st)) + 1, rows_f.shape[0])
-            if k0 < k1 and r0 < r1:
-                boxes.append((s, r0, r1, k0, k1))
-        if boxes:  # add the sources in float64 where any reaches, then round those pixels again
-            br0, br1 = min(b[1] for b in boxes), max(b[2] for b in boxes)
-            bk0, bk1 = min(b[3] for b in boxes), max(b[4] for b in boxes)
-            u, fx, fy = (a[br0:br1, bk0:bk1].copy() for a in known)
-            for s, r0, r1, k0, k1 in boxes:
-                rr, kk = np.mgrid[r0:r1, k0:k1]
-                rr, kk = rr.ravel(), kk.ravel()
-                ox = grid.x0 + (cols_f[kk] + 0.5) * c - s.position[0]
-                oy = grid.y0 + (rows_f[rr] + 0.5) * c - s.position[1]
-                rho_c = saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, p.rho_min_m)
-                self._add_radial(u, fx, fy, rr - br0, kk - bk0, ox, oy, s.gain, s.influence_m, rho_c)
-            for image, part in zip(out, (u, fx, fy), strict=True):
-                image[br0:br1, bk0:bk1] = part  # float64 -> float32, as astype rounds
+        out = [plane.copy() for plane in known.f32]  # (the cached images are not changed)
+        if sources:
+            rho_min = self.params.rho_min_m
+            terms = np.array([(s.position[0], s.position[1], s.gain, s.influence_m,
+                               saturation_clearance(s.gain, s.influence_m, self.source_fmax_n, rho_min))
+                              for s in sources])
+            _add_sources(known.f64, *out, terms, rows_f, cols_f, st, grid.x0, grid.y0, c, self.radius)
         half = 0.5 * c * (st - 1)  # pixel centres sit on the sampled cells' centres
         return FieldImage(u=out[0], fx=out[1], fy=out[2], x0=grid.x0 - half, y0=grid.y0 - half, cell_m=c * st)
 
-    def _known_image(self, grid: OccupancyGrid, att: tuple[np.ndarray, ...], rows_f: np.ndarray,
-                     cols_f: np.ndarray, st: int) -> tuple[np.ndarray, ...]:
+    def _known_image(self, grid: OccupancyGrid, att: _Planes, rows_f: np.ndarray, cols_f: np.ndarray,
+                     st: int) -> _Planes:
         """``(U, Fx, Fy)`` of the attraction ``att`` plus the known cells' repulsion at the samples ``rows_f x
         cols_f`` (every ``st``-th cell), cached per map version (and attraction)."""
-        known = getattr(self, "_known", None)
+        known = self._known
         if known is None or known.grid is not grid or known.st != st:
             p = self.params
             known = self._known = _KnownCells(grid, rows_f, cols_f, st, self.radius, p.kr, p.rho0_m, p.rho_min_m)
         return known.total(att)
 
-    def _add_radial(self, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                    ox: np.ndarray, oy: np.ndarray, k: float, rho0: float, rho_c: float) -> None:
-        """Add a Khatib term around points at offsets ``(ox, oy)`` from the distinct cells ``(rows, cols)``.
-
-        ``u``, ``fx`` and ``fy`` are this module's own C-contiguous images (updated through flat views).
-        """
-        dist = np.hypot(ox, oy)
-        ur, du = khatib_array(dist - self.radius, k, rho0, rho_c)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g = np.where(dist > 0, -du / np.where(dist > 0, dist, 1.0), 0.0)
-        at = rows * u.shape[1] + cols  # the cells as flat indices (distinct): one gather-add per image
-        u.reshape(-1)[at] += ur
-        fx.reshape(-1)[at] += g * ox
-        fy.reshape(-1)[at] += g * oy
-
-    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray, rows_f: np.ndarray,
-                          cols_f: np.ndarray) -> tuple[np.ndarray, ...]:
-        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, rows_f.shape[0], cols_f.shape[0],
-               float(goal[0]), float(goal[1]))
-        cached = getattr(self, "_att_cache", None)
+    def _attraction_image(self, grid: OccupancyGrid, goal: np.ndarray,
+                          st: int) -> tuple[np.ndarray, np.ndarray, _Planes]:
+        """``(rows, cols, images)``: the fine-cell rows and columns of the samples (every ``st``-th cell) and
+        the attraction there, cached per (grid geometry, ``st``, goal)."""
+        key = (grid.nx, grid.ny, grid.x0, grid.y0, grid.cell_m, st, float(goal[0]), float(goal[1]))
+        cached = self._att_cache
         if cached is not None and cached[0] == key:
             return cached[1]
         p = self.params
         c = grid.cell_m
+        rows_f = np.arange(0, grid.ny, st)
+        cols_f = np.arange(0, grid.nx, st)
         X, Y = np.meshgrid(grid.x0 + (cols_f + 0.5) * c, grid.y0 + (rows_f + 0.5) * c)
         dx, dy = X - float(goal[0]), Y - float(goal[1])
         d = np.hypot(dx, dy)
         u, du = capped_quadratic_array(d, p.ka, p.d_max_m, p.q_n)
         scale = np.where(d <= p.d_max_m, p.ka, du / np.where(d > 0, d, 1.0))  # the scalar path's force
-        images = (u, -scale * dx, -scale * dy)
-        self._att_cache = (key, images)
-        return images
+        images = _Planes.of(np.stack((u, -scale * dx, -scale * dy)))
+        self._att_cache = (key, (rows_f, cols_f, images))
+        return rows_f, cols_f, images
+
+
+class _Planes(NamedTuple):
+    """Images ``(U, Fx, Fy)``, stacked as planes ``[0]``, ``[1]``, ``[2]``: ``f64``, and ``f32``, the same rounded to
+    float32 as :meth:`PotentialField.image` returns them (kept, so that unchanged pixels are not rounded again)."""
+
+    f64: np.ndarray
+    f32: np.ndarray
+
+    @staticmethod
+    def of(f64: np.ndarray) -> _Planes:
+        """The planes ``f64`` and their rounding."""
+        return _Planes(f64, f64.astype(np.float32))
 
 
 class _KnownCells:
@@ -318,8 +294,7 @@ class _KnownCells:
     cells added since the last update, each of which can only change the samples within ``n`` cells of it
     (:func:`_nearest_update`); any other change (a forgetting map clears cells) is recomputed whole. The
     Khatib term is then evaluated where the nearest cell changed, with :meth:`PotentialField.sample`'s
-    operations (``khatib``, then ``-du * offset / dist``), so each pixel is that sample's repulsion, bit for
-    bit.
+    operations (:func:`_known_at`), so each pixel is that sample's repulsion, bit for bit.
     """
 
     def __init__(self, grid: OccupancyGrid, rows_f: np.ndarray, cols_f: np.ndarray, st: int, radius: float,
@@ -338,61 +313,48 @@ class _KnownCells:
         self.cx, self.cy = np.empty(size), np.empty(size)
         self._changed = np.empty(size, np.int64)  # scratch: the samples an update changed
         self._mark = np.zeros(size, bool)
-        self.images = (np.zeros(shape), np.zeros(shape), np.zeros(shape))  # U_rep, Fx, Fy
-        self._total: tuple[np.ndarray, ...] = ()  # the attraction _att plus images
-        self._att: tuple[np.ndarray, ...] | None = None
+        self.images = np.zeros((3, *shape))  # U_rep, Fx, Fy
+        self._total: _Planes | None = None  # the attraction _att plus images
+        self._att: _Planes | None = None
         self.version = -1
         self.cells = 0  # the grid's occupied cells taken in (hits-only: a prefix of occupied_centers)
 
-    def total(self, att: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    def total(self, att: _Planes) -> _Planes:
         """``(U, Fx, Fy)``: the attraction images ``att`` plus the known cells' repulsion of the grid's current
-        map, added anew only where the repulsion changed (all of it for another attraction)."""
-        changed = self.update()
-        if att is not self._att or changed is None:
-            self._total = tuple(a + r for a, r in zip(att, self.images, strict=True))
-            self._att = att
-        elif changed.shape[0]:
-            for total, a, r in zip(self._total, att, self.images, strict=True):
-                total.reshape(-1)[changed] = a.reshape(-1)[changed] + r.reshape(-1)[changed]
+        map. The repulsion, the sums and their rounding are updated where the nearest cell changed (the sums
+        everywhere for another attraction, and everything when the map is taken in whole)."""
+        g = self.grid
+        moved = g.version != self.version
+        whole = moved and (self.version < 0 or g.forget)  # else only new cells since: the samples near them
+        if whole:
+            self.key[:] = self.n * self.n + 1  # no cell: no repulsion until one is found
+            self.images[:] = 0.0
+        if whole or att is not self._att:
+            self._total, self._att = _Planes.of(att.f64 + self.images), att
+        if moved:
+            m = self._nearest_whole() if whole else self._nearest_new()
+            _known_at(self._changed[:m], self.x, self.y, self.cx, self.cy, self.d2, self.radius, self.kr,
+                      self.rho0, self.rho_min, self.images, att.f64, self._total.f64, self._total.f32)
+            self.version, self.cells = g.version, g.n_occupied
         return self._total
 
-    def update(self) -> np.ndarray | None:
-        """Follow the grid to its current map; the samples whose repulsion changed (flat indices; ``None``:
-        maybe any, the map was taken in whole)."""
+    def _nearest_new(self) -> int:
+        """Take the cells added since the last update into the samples' nearest cells; the changed samples are
+        ``_changed[:m]`` (``m`` returned)."""
         g = self.grid
-        if g.version == self.version:
-            return self._changed[:0]
-        state = (self.key, self.d2, self.row, self.col, self.cx, self.cy)
-        if self.version >= 0 and not g.forget:  # only new cells since: update the samples near them
-            ix, iy = g.cell_of(g.occupied_centers[self.cells:])
-            m = _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, iy, ix, *state,
-                                self._changed, self._mark)
-        else:  # the whole map
-            by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
-            n = self.n
-            y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
-            self.key[:] = n * n + 1  # no cell
-            for image in self.images:
-                image[:] = 0.0
-            m = _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, *state,
-                               self._changed)
-        changed = self._changed[:m].copy()
-        self._repulsion_at(changed)
-        whole = self.version < 0 or g.forget
-        self.version, self.cells = g.version, g.n_occupied
-        return None if whole else changed
+        return _nearest_update(self.rows, self.cols, self.st, self.n, g.x0, g.y0, g.cell_m, g.nx, g.ny,
+                               g.occupied_centers[self.cells:], self.key, self.d2, self.row, self.col, self.cx,
+                               self.cy, self._changed, self._mark)
 
-    def _repulsion_at(self, at: np.ndarray) -> None:
-        """The Khatib term at the samples ``at`` (flat indices), from their nearest cells."""
-        ox, oy = self.x[at] - self.cx[at], self.y[at] - self.cy[at]
-        dist = np.sqrt(self.d2[at])
-        ur, du = khatib_array(dist - self.radius, self.kr, self.rho0, self.rho_min)
-        push = (du != 0.0) & (dist > 0.0)  # sample(): no push beyond reach, nor on the cell itself
-        safe = np.where(push, dist, 1.0)
-        u, fx, fy = (image.reshape(-1) for image in self.images)
-        u[at] = ur
-        fx[at] = np.where(push, -du * ox / safe, 0.0)
-        fy[at] = np.where(push, -du * oy / safe, 0.0)
+    def _nearest_whole(self) -> int:
+        """Find every sample's nearest cell in the whole map (``key`` reset beforehand); the samples that have one
+        are ``_changed[:m]`` (``m`` returned)."""
+        g = self.grid
+        by0, by1, bx0, bx1 = g.bbox if g.n_occupied else (0, 0, 0, 0)
+        n = self.n
+        y0, y1, x0, x1 = max(by0 - n, 0), min(by1 + n, g.ny), max(bx0 - n, 0), min(bx1 + n, g.nx)
+        return _nearest_known(g.occ, y0, y1, x0, x1, self.rows, self.cols, n, g.x0, g.y0, g.cell_m, self.key,
+                              self.d2, self.row, self.col, self.cx, self.cy, self._changed)
 
 
 # -- compiled kernels (display only) --------------------------------------------------------------------
@@ -480,19 +442,22 @@ def _nearest_known(occ: np.ndarray, y0: int, y1: int, x0: int, x1: int, rows: np
 
 @njit
 def _nearest_update(rows: np.ndarray, cols: np.ndarray, st: int, n: int, gx0: float, gy0: float, cell: float,
-                    new_iy: np.ndarray, new_ix: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
+                    nx: int, ny: int, new: np.ndarray, key: np.ndarray, d2: np.ndarray, brow: np.ndarray,
                     bcol: np.ndarray, bx: np.ndarray, by: np.ndarray, changed: np.ndarray,
                     mark: np.ndarray) -> int:  # pragma: no cover - compiled
-    """Take the new occupied cells ``(new_iy, new_ix)`` into the samples' nearest cells kept by
+    """Take the new occupied cells, whose centres are the rows of ``new``, into the samples' nearest cells kept by
     :func:`_nearest_known` (the same arrays, candidates and comparison): each new cell is compared with the
     best cell of every sample within ``n`` cells of it. The samples are every ``st``-th row and column
-    (``rows[i] == i * st``). Writes the samples that changed to ``changed[:m]`` (each once; ``mark`` is all
-    False on entry and on return) and returns ``m``."""
+    (``rows[i] == i * st``) of an ``ny x nx`` grid. Writes the samples that changed to ``changed[:m]`` (each
+    once; ``mark`` is all False on entry and on return) and returns ``m``."""
     limit = n * n
     ncols = cols.shape[0]
+    inv = 1.0 / cell
     m = 0
-    for t in range(new_iy.shape[0]):
-        ci, cj = new_iy[t], new_ix[t]
+    for t in range(new.shape[0]):
+        # the cell holding the centre, as OccupancyGrid.cell_of finds it (truncated, then clipped)
+        cj = min(max(int((new[t, 0] - gx0) * inv), 0), nx - 1)
+        ci = min(max(int((new[t, 1] - gy0) * inv), 0), ny - 1)
         cx = gx0 + (cj + 0.5) * cell
         cy = gy0 + (ci + 0.5) * cell
         i0, i1 = max(-((n - ci) // st), 0), min((ci + n) // st + 1, rows.shape[0])  # rows ci - n .. ci + n
@@ -569,3 +534,100 @@ def _columns_to_nearest(up: np.ndarray, down: np.ndarray, n: int, out: np.ndarra
     for c in range(w - 1, -1, -1):
         d = 0 if min(up[c], down[c]) <= n else min(d + 1, far)
         out[c] = min(out[c], d)
+
+
+@njit
+def _khatib_at(rho: float, k: float, rho0: float, rho_c: float) -> tuple[float, float]:  # pragma: no cover
+    """:func:`khatib`'s ``(U, dU/drho)`` at clearance ``rho``, as the display image computes it: the same
+    values, except that beyond ``rho0`` the derivative is ``-0.0`` (it is ``-k * 0 / r**2``), so that a term
+    out of reach still adds ``+-0.0`` to a pixel exactly as the image always has."""
+    r = max(rho, rho_c)
+    a = 1.0 / r - 1.0 / rho0 if rho < rho0 else 0.0
+    u = 0.5 * k * a * a
+    du = -k * a / (r * r)
+    if rho < rho_c:  # the tangent continuation
+        u = u + du * (rho - rho_c)
+    return u, du
+
+
+@njit
+def _known_at(at: np.ndarray, x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, d2: np.ndarray,
+              radius: float, k: float, rho0: float, rho_min: float, images: np.ndarray, att: np.ndarray,
+              total: np.ndarray, rounded: np.ndarray) -> None:  # pragma: no cover - compiled
+    """At the samples ``at`` (flat indices into the samples ``(x, y)``: pixel ``divmod(f, width)``): the known
+    cells' Khatib term from their nearest cells' centres ``(cx, cy)`` at squared distances ``d2``, written to
+    the planes ``U, Fx, Fy`` of ``images`` (:meth:`PotentialField.sample`'s repulsion, ``-du * offset / dist``,
+    with no push beyond reach (``du == 0``) nor on the cell itself); then ``total = att + images`` there, and
+    ``rounded`` = ``total`` in float32."""
+    for t in range(at.shape[0]):
+        f = at[t]
+        i, j = divmod(f, images.shape[2])
+        ox, oy = x[f] - cx[f], y[f] - cy[f]
+        dist = math.sqrt(d2[f])
+        ur, du = _khatib_at(dist - radius, k, rho0, rho_min)
+        push = du != 0.0 and dist > 0.0
+        images[0, i, j] = ur
+        images[1, i, j] = -du * ox / dist if push else 0.0
+        images[2, i, j] = -du * oy / dist if push else 0.0
+        for plane in range(3):
+            total[plane, i, j] = att[plane, i, j] + images[plane, i, j]
+            rounded[plane, i, j] = np.float32(total[plane, i, j])
+
+
+@njit
+def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarray, terms: np.ndarray,
+                 rows: np.ndarray, cols: np.ndarray, st: int, gx0: float, gy0: float, cell: float,
+                 radius: float) -> None:  # pragma: no cover - compiled
+    """Add the virtual sources to the float64 image planes ``known`` (U, Fx, Fy) where they reach, and write
+    those pixels, rounded to float32, into ``u``, ``fx``, ``fy`` (which hold ``known`` rounded elsewhere).
+
+    Source ``s`` is ``terms[s] = (x, y, gain, influence_m, rho_c)``; sample ``(r, k)`` is the centre of cell
+    ``(rows[r], cols[k])``, every ``st``-th cell of a grid of ``cell``-sized cells from ``(gx0, gy0)``. Every
+    sample of a source's box (about its reach ``influence_m + radius`` along both axes: :func:`_source_box`)
+    gets, source after source, its :func:`_khatib_at` term at clearance ``dist - radius``: ``U += u``,
+    ``F += -du / dist * offset`` (nothing at the source itself), ``offset`` being the sample's from the source
+    and ``dist`` its length. The pixels of the boxes' bounding box are rounded again (those no source
+    reaches are rounded to what they hold).
+    """
+    n = terms.shape[0]
+    boxes = np.empty((n, 4), np.int64)  # rows r0:r1, columns k0:k1
+    r_lo, r_hi, k_lo, k_hi = rows.shape[0], 0, cols.shape[0], 0
+    for s in range(n):
+        r0, r1, k0, k1 = _source_box(terms[s, 0], terms[s, 1], terms[s, 3] + radius, rows.shape[0],
+                                     cols.shape[0], st, gx0, gy0, cell)
+        boxes[s, 0], boxes[s, 1], boxes[s, 2], boxes[s, 3] = r0, r1, k0, k1
+        if r0 < r1 and k0 < k1:
+            r_lo, r_hi, k_lo, k_hi = min(r_lo, r0), max(r_hi, r1), min(k_lo, k0), max(k_hi, k1)
+    for r in range(r_lo, r_hi):
+        y = gy0 + (rows[r] + 0.5) * cell
+        for k in range(k_lo, k_hi):
+            x = gx0 + (cols[k] + 0.5) * cell
+            su, sfx, sfy = known[0, r, k], known[1, r, k], known[2, r, k]
+            for s in range(n):
+                if boxes[s, 0] <= r < boxes[s, 1] and boxes[s, 2] <= k < boxes[s, 3]:
+                    ox, oy = x - terms[s, 0], y - terms[s, 1]
+                    dist = math.hypot(ox, oy)
+                    us, du = _khatib_at(dist - radius, terms[s, 2], terms[s, 3], terms[s, 4])
+                    g = -du / dist if dist > 0.0 else 0.0
+                    su += us
+                    sfx += g * ox
+                    sfy += g * oy
+            u[r, k], fx[r, k], fy[r, k] = np.float32(su), np.float32(sfx), np.float32(sfy)
+
+
+@njit
+def _source_box(x: float, y: float, reach: float, n_rows: int, n_cols: int, st: int, gx0: float, gy0: float,
+                cell: float) -> tuple[int, int, int, int]:  # pragma: no cover - compiled
+    """``(r0, r1, k0, k1)``: the samples (rows ``r0:r1``, columns ``k0:k1``, clipped to the image; empty when
+    none) whose cell's lower-left corner is within ``reach`` of ``(x, y)`` along each axis.
+
+    Corners, not centres: below and left of the source this leaves out the samples whose centre lies in the
+    last half cell of ``reach`` (so a few pixels there miss the source's small outermost term; kept as the
+    image has always had it, see tests/test_field.py's xfail).
+    """
+    step = cell * st
+    k0 = max(math.ceil((x - reach - gx0) / step), 0)
+    k1 = min(math.floor((x + reach - gx0) / step) + 1, n_cols)
+    r0 = max(math.ceil((y - reach - gy0) / step), 0)
+    r1 = min(math.floor((y + reach - gy0) / step) + 1, n_rows)
+    return r0, r1, k0, k1
