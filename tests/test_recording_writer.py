@@ -64,6 +64,14 @@ def test_recording_does_not_import_rerun_in_the_episodes_process(tmp_path):
     assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
 
 
+def _running(pid: int) -> bool:
+    """Whether a process runs (an exited orphan may stay a zombie until it is reaped)."""
+    try:
+        return pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def test_a_killed_episode_process_leaves_a_valid_file_with_the_steps_handed_over(tmp_path):
     """SIGKILL: nothing of the episode's process runs any more; the writer finishes the file on its own."""
     out, flag = tmp_path / "k.rrd", tmp_path / "started"
@@ -75,7 +83,8 @@ def test_a_killed_episode_process_leaves_a_valid_file_with_the_steps_handed_over
         flag = pathlib.Path({str(flag)!r})
         def tick(step):
             if step == 300:
-                flag.touch()
+                from ebapf_sim.recording.channel import channel
+                flag.write_text(str(channel().proc.pid))
         run_episode(w, "ebapf", seed=0, max_steps=10**6, params={{"max_equilibria": 0}},
                     recorder=RerunRecorder({str(out)!r}, batch_steps=100), on_step=tick)
     """)
@@ -86,15 +95,17 @@ def test_a_killed_episode_process_leaves_a_valid_file_with_the_steps_handed_over
             assert proc.poll() is None and time.time() < deadline, "the episode did not start"
             time.sleep(0.02)
         time.sleep(0.2)
+        writer = int(flag.read_text())
         proc.kill()
         proc.wait(30)
     finally:
         if proc.poll() is None:
             proc.kill()
-    deadline = time.time() + 30  # the writer finishes the file once its input has ended
-    while verify(out).returncode != 0:
-        assert time.time() < deadline, verify(out).stderr
-        time.sleep(0.2)
+    deadline = time.time() + 30  # the writer finishes the file once its input has ended, then exits
+    while _running(writer):
+        assert time.time() < deadline, "the writer did not finish"
+        time.sleep(0.05)
+    assert verify(out).returncode == 0
     steps = read_recording(out).steps
     assert len(steps) >= 300 and steps.tolist() == list(range(len(steps)))  # whole batches, in order
 
@@ -107,7 +118,11 @@ def test_ctrl_c_at_the_terminal_reaches_the_episode_not_the_writer(tmp_path):
                              "--record", str(out)], env=_env(RERUN_ANALYTICS="0"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        time.sleep(2.5)  # the episode runs (u_trap takes about 5 s)
+        deadline = time.time() + 60
+        while not out.exists():  # the recording is opened as the episode starts
+            assert proc.poll() is None and time.time() < deadline, "the episode did not start"
+            time.sleep(0.02)
+        time.sleep(0.5)  # the episode runs (u_trap takes about 5 s)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:

@@ -265,6 +265,9 @@ class _Root:
             tops = [join_path(self.root, t) for t in FLIPPED]
         for top in tops:
             s.log(top, _Y_UP, static=True)
+        # the batcher orders one flush's chunks of an entity by a hash (another order in another process): the
+        # flips go alone, so that no entity has two chunks in one flush and the file is the same from any process
+        s.flush(timeout_sec=0.0)
         if scene_owner:
             s.log(p("bounds"), rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
                                                 radii=lw, colors=[C_BOUNDS], draw_order=10), static=True)
