@@ -531,7 +531,10 @@ class Episode:
 
     def _record(self, agent: _Agent, obs: Observation, cmd: Command, trace: ControlTrace | None,
                 events: list[Event]) -> None:
-        self._timed("record", self._log_step, agent, obs, cmd, trace, events)
+        if self.timer is None:  # (every step of a recorded episode: no timing wrapper when nobody times it)
+            self._log_step(agent, obs, cmd, trace, events)
+        else:
+            self._timed("record", self._log_step, agent, obs, cmd, trace, events)
 
     def _log_step(self, agent: _Agent, obs: Observation, cmd: Command, trace: ControlTrace | None,
                   events: list[Event]) -> None:
@@ -547,11 +550,11 @@ class Episode:
             fimg = agent.controller.field_image(obs) if wants else None
         if len(events) != len(trace.events):  # the loop's own events (contact, gave up) join the controller's
             trace = dataclasses.replace(trace, events=tuple(events))
-        rec.log_step(StepRecord(step=obs.step, time_s=obs.time_s, position=obs.position, velocity=obs.velocity,
-                                scan=obs.scan, command=cmd, trace=trace,
-                                distance_to_goal_m=agent.dist, true_clearance_m=agent.clear,
-                                contacts=agent.contacts_seen, grid=agent.grid,  # step() has just counted them
-                                grid_changed=grid_changed, field=fimg, movers=agent.movers))
+        # in StepRecord's order, by position (3x cheaper than by name, every step): step, time_s, position,
+        # velocity, scan, command, trace, distance_to_goal_m, true_clearance_m, contacts (step() has just counted
+        # them), grid, grid_changed, field, movers
+        rec.log_step(StepRecord(obs.step, obs.time_s, obs.position, obs.velocity, obs.scan, cmd, trace, agent.dist,
+                                agent.clear, agent.contacts_seen, agent.grid, grid_changed, fimg, agent.movers))
 
 
 def run_episode(world: WorldSpec, controller: str | Controller = "ebapf", *, seed: int = 0,

@@ -150,7 +150,10 @@ class FieldImage:
 
 @dataclass(slots=True)  # built every step: not frozen (5x cheaper to build); treat as read-only
 class StepRecord:
-    """Everything the recorder may log about one step (after physics has advanced)."""
+    """Everything the recorder may log about one step (after physics has advanced).
+
+    The episode builds one every recorded step by position (``Episode._log_step``): a new field goes at the end.
+    """
 
     step: int
     time_s: float

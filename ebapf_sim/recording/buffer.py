@@ -29,11 +29,14 @@ FRAMES_MAX = 32
 """Field images kept at most before they are handed over (each holds a copy of its potential: 64 KB at
 128 x 128)."""
 
-# the columns of one step's row in StepBuffer.rows: step, time, x, y, the forces' (x, y), the metrics
+# the columns of one step's row in Steps.rows: step, time, x, y, the forces' (x, y), the metrics
 _STEP, _TIME, _POS = 0, 1, slice(2, 4)
 _FORCES = slice(4, 4 + 2 * len(FORCES))
 _METRICS = 4 + 2 * len(FORCES)
 _NCOL = _METRICS + len(METRICS)
+# a row as StepBuffer.append keeps it: the velocity where the speed and |F| go (they are worked out per batch)
+_SPEED, _FORCE = _METRICS + METRICS.index("speed"), _METRICS + METRICS.index("force")
+assert (_SPEED, _FORCE) == (_METRICS + 1, _METRICS + 2) and FORCES[-1] == "f_total"
 
 
 @dataclass
@@ -90,8 +93,8 @@ class Batch:
 
 class StepBuffer:
     """The steps of the next batch: per step one append of a tuple of scalars (step, time, position, the four
-    forces, the metrics) and of the step's scan arrays, and a copy of the cells it added; :meth:`take` makes
-    the arrays of a batch.
+    forces, the distance to the goal, the velocity, the clearance) and of the step's scan arrays, and a copy of
+    the cells it added; :meth:`take` makes the arrays of a batch (the speed and |F| are worked out there).
 
     The scan arrays are kept by reference until :meth:`take` (which copies them): they are the episode's own,
     new every step and never written after it.
@@ -114,10 +117,8 @@ class StepBuffer:
     def append(self, rec: StepRecord, new_cells: np.ndarray) -> None:
         """One step, with the centres of the occupied cells that became known at it (a view: copied here)."""
         tr = rec.trace
-        vx, vy = rec.velocity.tolist()
-        fx, fy = tr.f_total.tolist()
         self._rows.append((rec.step, rec.time_s, *rec.position.tolist(), *tr.f_att.tolist(), *tr.f_rep.tolist(),
-                           *tr.f_src.tolist(), fx, fy, rec.distance_to_goal_m, math.hypot(vx, vy), math.hypot(fx, fy),
+                           *tr.f_src.tolist(), *tr.f_total.tolist(), rec.distance_to_goal_m, *rec.velocity.tolist(),
                            rec.true_clearance_m))
         scan = rec.scan
         self._points.append(scan.points)
@@ -157,6 +158,11 @@ class StepBuffer:
         if not n:
             return None
         rows = np.array(self._rows, np.float64)
+        # the velocity -> the speed, f_total -> |F| (math.hypot, as each step's own would have been)
+        hyp = math.hypot
+        speed = [hyp(vx, vy) for vx, vy in rows[:, _SPEED:_FORCE + 1].tolist()]
+        rows[:, _FORCE] = [hyp(fx, fy) for fx, fy in rows[:, _FORCES.stop - 2:_FORCES.stop].tolist()]
+        rows[:, _SPEED] = speed
         m = len(self._points)
         ends = np.array(self._points, np.float32) if m else np.zeros((0, self.rays, 2), np.float32)
         hit = np.array(self._hits, bool) if m else np.zeros((0, self.rays), bool)

@@ -9,6 +9,7 @@ to the writer (:mod:`ebapf_sim.recording.writer`) through this process's channel
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import re
@@ -281,6 +282,8 @@ class RerunRecorder:
         if buf is None or self._closed:  # a fleet's own recorder has no buffer: its robots' recorders do
             raise RuntimeError("log_step before begin() or after close()" if not self._members
                                else "a [[robots]] world's steps go to recorder.robot(k)")
+        if buf.n >= buf.cap:  # a full batch leaves when the next step comes: the last one leaves with the final pose
+            self._flush()
         if self._logs_movers and rec.movers is not None:
             self._batch.movers.append((rec.step, rec.time_s, rec.movers.copy()))
         self._last_step, self._last_time = rec.step, rec.time_s
@@ -292,16 +295,15 @@ class RerunRecorder:
         trace = rec.trace
         if trace.sources_changed:
             self._log_sources(rec.step, rec.time_s, trace.sources)
-        for event in trace.events:
-            self._log_event(event, rec.time_s)
+        if trace.events:
+            for event in trace.events:
+                self._log_event(event, rec.time_s)
         if trace.viz is not None:
             self._log_viz(rec.step, rec.time_s, trace.viz)
         if self._forget or grid.n_occupied != self._occ_n:  # (the common case, no new cell, without a call)
             buf.append(rec, self._known_cells(grid, rec.step))
         else:
             buf.append(rec, _NO_CELLS)
-        if buf.n == buf.cap:
-            self._flush()
 
     def end(self, result: dict[str, Any], final_events: Sequence[Event] = ()) -> None:
         """Log the final events and state, store the result, and close (own stream only).
@@ -571,6 +573,7 @@ def _raise(path: Path, err: tuple[str, Any], *, removed: bool) -> None:
     raise RuntimeError(f"{path}: the recording's writer failed:\n{info}")
 
 
+@functools.cache
 def _rerun_version() -> str:
     """The rerun-sdk version the file is written with (from the package's metadata: rerun is not imported here)."""
     from importlib.metadata import PackageNotFoundError, version
