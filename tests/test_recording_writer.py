@@ -64,6 +64,28 @@ def test_recording_does_not_import_rerun_in_the_episodes_process(tmp_path):
     assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
 
 
+def test_the_writer_process_runs_this_ebapf_sim_whatever_the_current_directory_holds(tmp_path):
+    """A directory holding another ebapf_sim (an old checkout) must not stand in for this one in the writer."""
+    decoy = tmp_path / "ebapf_sim"
+    decoy.mkdir()
+    (decoy / "__init__.py").write_text("raise ImportError('the decoy ebapf_sim was imported')\n")
+    out = tmp_path / "d.rrd"
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.remove('') if '' in sys.path else None
+        sys.path.insert(0, {str(ROOT)!r})
+        from ebapf_sim import load_world, run_episode
+        from ebapf_sim.recording import RerunRecorder
+        w = load_world({str(ROOT / 'worlds' / 'paper_collinear.toml')!r})
+        run_episode(w, "apf", seed=0, max_steps=300, recorder=RerunRecorder({str(out)!r}))
+    """)
+    done = subprocess.run([sys.executable, "-c", script], env=_env(**{ch.WRITER_ENV: "process"}), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "decoy" not in done.stderr
+    assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
+
+
 def _running(pid: int) -> bool:
     """Whether a process runs (an exited orphan may stay a zombie until it is reaped)."""
     try:

@@ -172,7 +172,9 @@ class ProcessChannel(_Channel):
         here = str(Path(__file__).resolve().parents[2])  # the directory holding this ebapf_sim
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
-        self.proc = subprocess.Popen([sys.executable, "-m", "ebapf_sim.recording.serve"], stdin=subprocess.PIPE,
+        # -P: not the current directory first on the writer's path, so an ebapf_sim found there (another checkout)
+        # cannot stand in for this one
+        self.proc = subprocess.Popen([sys.executable, "-P", "-m", "ebapf_sim.recording.serve"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, bufsize=0, close_fds=True, start_new_session=True,
                                      env=env)
         self._out, self._in = self.proc.stdin.fileno(), self.proc.stdout.fileno()
