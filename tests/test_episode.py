@@ -230,3 +230,44 @@ def test_automatic_budget_and_cell_follow_the_world():
     assert Episode(world(256.0, 0.25), "apf", params={"max_steps": 7}).sim_params.max_steps == 7
     r = run_episode(world(20.0, 0.25), "apf", max_steps=5)
     assert r.max_steps == 5 and r.params["max_steps"] == 5 and r.params["cell_m"] == 0.1
+
+
+def test_the_step_record_holds_each_value_in_its_field(world_of):
+    """The episode builds the StepRecord by position: every field must hold what its name says."""
+    from ebapf_sim.grid import OccupancyGrid
+    from ebapf_sim.sensors import Scan
+    from ebapf_sim.types import Command, ControlTrace, FieldImage
+
+    w = world_of("paper_wall_gap")
+    seen = []
+
+    class Keep:
+        def wants_field(self, step, grid_changed, sources_changed):
+            return step % 50 == 0
+
+        def begin(self, world, meta):
+            self.dt = meta["params"]["dt_s"]
+
+        def log_step(self, rec):
+            seen.append(rec)
+
+        def end(self, result, events):
+            self.result = result
+
+    keep = Keep()
+    res = run_episode(w, "ebapf", seed=0, max_steps=200, recorder=keep)
+    goal = np.asarray(w.goal.position, float)
+    assert [r.step for r in seen] == list(range(res.steps))
+    for r in seen:
+        assert r.time_s == pytest.approx(r.step * keep.dt)
+        np.testing.assert_array_equal(r.position, res.trajectory[r.step])
+        assert r.velocity.shape == (2,) and np.all(np.isfinite(r.velocity))
+        assert isinstance(r.scan, Scan) and isinstance(r.command, Command) and isinstance(r.trace, ControlTrace)
+        assert r.distance_to_goal_m == pytest.approx(float(np.hypot(*(r.position - goal))))
+        assert r.true_clearance_m >= res.min_clearance_m and math.isfinite(r.true_clearance_m)
+        assert isinstance(r.contacts, int) and 0 <= r.contacts <= res.collisions
+        assert isinstance(r.grid, OccupancyGrid) and isinstance(r.grid_changed, bool)
+        assert (r.field is not None) == (r.step % 50 == 0)
+        assert r.field is None or isinstance(r.field, FieldImage)
+        assert r.movers is None
+    assert min(r.true_clearance_m for r in seen) == pytest.approx(res.min_clearance_m)

@@ -62,6 +62,8 @@ def test_recording_does_not_import_rerun_in_the_episodes_process(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
     assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
+    # a fresh writer process keeps an empty string property too (rerun drops one it has no type for yet)
+    assert read_recording(out).properties["run"]["entity_root"] == ""
 
 
 def test_the_writer_process_runs_this_ebapf_sim_whatever_the_current_directory_holds(tmp_path):

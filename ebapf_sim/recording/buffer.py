@@ -36,7 +36,8 @@ _METRICS = 4 + 2 * len(FORCES)
 _NCOL = _METRICS + len(METRICS)
 # a row as StepBuffer.append keeps it: the velocity where the speed and |F| go (they are worked out per batch)
 _SPEED, _FORCE = _METRICS + METRICS.index("speed"), _METRICS + METRICS.index("force")
-assert (_SPEED, _FORCE) == (_METRICS + 1, _METRICS + 2) and FORCES[-1] == "f_total"
+assert (_SPEED, _FORCE, _NCOL) == (_METRICS + 1, _METRICS + 2, 16)  # the layout put_step writes
+assert FORCES[-1] == "f_total"
 
 
 @dataclass
@@ -92,23 +93,28 @@ class Batch:
 
 
 class StepBuffer:
-    """The steps of the next batch: per step one append of a tuple of scalars (step, time, position, the four
-    forces, the distance to the goal, the velocity, the clearance) and of the step's scan arrays, and a copy of
-    the cells it added; :meth:`take` makes the arrays of a batch (the speed and |F| are worked out there).
+    """The steps of the next batch, in preallocated arrays: per step one compiled call
+    (:func:`~ebapf_sim.recording.capture.put_step`) writes its scalars (step, time, position, the four forces, the
+    distance to the goal, the velocity, the clearance) into a row and its beams' end points (float32) and hit
+    mask, and a copy of the cells it added is kept; :meth:`take` hands the arrays of a batch over (the speed and
+    |F| are worked out there) and starts new ones.
 
-    The scan arrays are kept by reference until :meth:`take` (which copies them): they are the episode's own,
-    new every step and never written after it.
+    Nothing of a step is kept by reference: its values are copied when it comes (keeping the step's own
+    objects alive for a batch slows every phase of the loop down).
     """
 
     def __init__(self, capacity: int, rays: int):
+        from ebapf_sim.recording.capture import put_step  # (compiled: numba, which the writer process never loads)
+
+        self._put = put_step
         self.cap, self.rays = capacity, rays
         self.prev: np.ndarray | None = None  # the last position of the previous batch
         self._new()
 
     def _new(self) -> None:
-        self._rows: list[tuple] = []
-        self._points: list[np.ndarray] = []  # each step's beam end points (rays, 2)
-        self._hits: list[np.ndarray] = []  # and hit mask
+        self._rows = np.empty((self.cap + 1, _NCOL))  # (+1: a final pose after a full batch)
+        self._ends = np.empty((self.cap, self.rays, 2), np.float32)
+        self._hits = np.empty((self.cap, self.rays), bool)
         self._cells: list[np.ndarray] = []  # the cells added (copies), with the row that added them
         self._cell_rows: list[int] = []
         self.final_pose = False  # the last row is a final pose (append_pose): only the pose, path and distance
@@ -116,13 +122,12 @@ class StepBuffer:
 
     def append(self, rec: StepRecord, new_cells: np.ndarray) -> None:
         """One step, with the centres of the occupied cells that became known at it (a view: copied here)."""
-        tr = rec.trace
-        self._rows.append((rec.step, rec.time_s, *rec.position.tolist(), *tr.f_att.tolist(), *tr.f_rep.tolist(),
-                           *tr.f_src.tolist(), *tr.f_total.tolist(), rec.distance_to_goal_m, *rec.velocity.tolist(),
-                           rec.true_clearance_m))
-        scan = rec.scan
-        self._points.append(scan.points)
-        self._hits.append(scan.hit)
+        if self.n >= self.cap or self.final_pose:
+            raise RuntimeError("the step buffer is full: take() its batch first")
+        tr, scan = rec.trace, rec.scan
+        self._put(self._rows, self._ends, self._hits, self.n, rec.step, rec.time_s, rec.position, tr.f_att, tr.f_rep,
+                  tr.f_src, tr.f_total, rec.distance_to_goal_m, rec.velocity, rec.true_clearance_m, scan.points,
+                  scan.hit)
         if new_cells.shape[0]:
             self._add_cells(new_cells)
         self.n += 1
@@ -136,10 +141,10 @@ class StepBuffer:
         """A row with only the pose, the distance to the goal and the cells seen there (the final state)."""
         if self.final_pose:
             raise RuntimeError("a batch has one final pose")
-        row = [math.nan] * _NCOL
-        row[_STEP], row[_TIME], row[_POS] = step, time_s, [float(pos[0]), float(pos[1])]
+        row = self._rows[self.n]
+        row[:] = math.nan
+        row[_STEP], row[_TIME], row[_POS] = step, time_s, (float(pos[0]), float(pos[1]))
         row[_METRICS] = dist
-        self._rows.append(tuple(row))
         if new_cells is not None and new_cells.shape[0]:
             self._add_cells(new_cells)
         self.final_pose = True
@@ -147,25 +152,24 @@ class StepBuffer:
 
     def last_position(self) -> tuple[float, float]:
         if self.n:
-            r = self._rows[-1]
+            r = self._rows[self.n - 1]
             return (float(r[2]), float(r[3]))
         p = self.prev
         return (math.nan, math.nan) if p is None else (float(p[0]), float(p[1]))
 
     def take(self) -> Steps | None:
-        """The rows so far as arrays (``None`` if there are none); the buffer starts again."""
+        """The rows so far as arrays (``None`` if there are none); the buffer starts again with new ones."""
         n = self.n
         if not n:
             return None
-        rows = np.array(self._rows, np.float64)
+        rows = self._rows[:n]
         # the velocity -> the speed, f_total -> |F| (math.hypot, as each step's own would have been)
         hyp = math.hypot
         speed = [hyp(vx, vy) for vx, vy in rows[:, _SPEED:_FORCE + 1].tolist()]
         rows[:, _FORCE] = [hyp(fx, fy) for fx, fy in rows[:, _FORCES.stop - 2:_FORCES.stop].tolist()]
         rows[:, _SPEED] = speed
-        m = len(self._points)
-        ends = np.array(self._points, np.float32) if m else np.zeros((0, self.rays, 2), np.float32)
-        hit = np.array(self._hits, bool) if m else np.zeros((0, self.rays), bool)
+        m = n - self.final_pose
+        ends, hit = self._ends[:m], self._hits[:m]
         occ_len = np.zeros(n, np.int64)
         for row, cells in zip(self._cell_rows, self._cells, strict=True):
             occ_len[row] = cells.shape[0]

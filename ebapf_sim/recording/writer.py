@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from ebapf_sim.recording import columns as col
@@ -90,6 +91,13 @@ def new_stream(recording_id: str) -> rr.RecordingStream:
     return stream
 
 
+def properties(values: dict[str, Any]) -> rr.AnyValues:
+    """Recording properties (plain values: see :func:`~ebapf_sim.recording.buffer.plain`) as ``AnyValues``, each
+    value typed here: rerun drops an empty string it has no type for yet in this process, so that a property
+    such as ``run.entity_root = ""`` would be in the file or not depending on what the writer recorded before."""
+    return rr.AnyValues(**{k: pa.array([v]) for k, v in values.items()})
+
+
 class Writer:
     """The open streams of this process, addressed by the ids their recorders gave them."""
 
@@ -124,7 +132,7 @@ class Writer:
 
     def prop(self, sid: int, name: str, values: dict[str, Any]) -> None:
         s = self._streams[sid]
-        s.run(self.report, lambda: s.stream.send_property(name, rr.AnyValues(**values)))
+        s.run(self.report, lambda: s.stream.send_property(name, properties(values)))
 
     def blueprint(self, sid: int, spec: tuple) -> None:
         s = self._streams[sid]
@@ -243,9 +251,9 @@ class _Root:
 
     def begin(self, scene: dict[str, Any], meta: dict[str, Any]) -> None:
         if meta.get("run") is not None:
-            self.s.send_property(self._prop("run"), rr.AnyValues(**meta["run"]))
+            self.s.send_property(self._prop("run"), properties(meta["run"]))
         if meta.get("params"):
-            self.s.send_property(self._prop("params"), rr.AnyValues(**meta["params"]))
+            self.s.send_property(self._prop("params"), properties(meta["params"]))
         if meta.get("statics", True):
             self._log_static(scene, meta)
 
