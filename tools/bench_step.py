@@ -37,7 +37,7 @@ With ``--first-run`` it reports what a new process pays before its first step (`
 importing numba, importing the package's step modules, the compiled kernels' first call when they
 must be compiled (an empty ``NUMBA_CACHE_DIR``) and when they load from that on-disk cache, each in
 a fresh interpreter (median of ``--repeats``); ``image_kernels_*`` the same for the field image's kernels
-(a recorded run's first images).
+(a recorded run's first images) and ``capture_kernel_*`` for the recording's per-step capture.
 """
 
 from __future__ import annotations
@@ -294,8 +294,14 @@ source = VirtualSource(ident=0, position=(2.0, 1.0), spawn_point=(2.0, 2.0), rad
                        born_step=0)
 field.image(grid, np.array([3.5, 3.5]), (source,))
 t4 = time.perf_counter()
+from ebapf_sim.recording.capture import put_step  # a recording's per-step capture (with the episode's types)
+rows, ends, hits = np.empty((2, 16)), np.empty((1, 8, 2), np.float32), np.empty((1, 8), bool)
+v = np.zeros(2)
+scan = sen.scan(np.array([2.0, 2.0]), 0.0)
+put_step(rows, ends, hits, 0, 0, 0.0, v, v, v, v, v, 1.0, v, 1.0, scan.points, scan.hit)
+t5 = time.perf_counter()
 print(json.dumps({"import_numba_s": t1 - t0, "import_step_modules_s": t2 - t1, "first_kernel_calls_s": t3 - t2,
-                  "first_images_s": t4 - t3}))
+                  "first_images_s": t4 - t3, "first_capture_s": t5 - t4}))
 """
 
 
@@ -319,6 +325,7 @@ def first_run(repeats: int) -> dict[str, float]:
                     out.setdefault("import_step_modules_s", []).append(got["import_step_modules_s"])
                 out.setdefault(f"kernels_{label}_s", []).append(got["first_kernel_calls_s"])
                 out.setdefault(f"image_kernels_{label}_s", []).append(got["first_images_s"])
+                out.setdefault(f"capture_kernel_{label}_s", []).append(got["first_capture_s"])
                 out.setdefault(f"process_{label}_s", []).append(total)
     return {k: round(statistics.median(v), 3) for k, v in out.items()}
 
