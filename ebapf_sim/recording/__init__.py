@@ -3,8 +3,9 @@ recording is written.
 
 Modules, in the episode's process (no rerun): :mod:`~ebapf_sim.recording.recorder` (the recorders, the
 path check), :mod:`~ebapf_sim.recording.buffer` (what waits for the next hand-over: steps, images, events,
-sources, drawings), :mod:`~ebapf_sim.recording.channel` (how hand-overs reach the writer) and
-:mod:`~ebapf_sim.recording.style` (entity paths, colours, scales, field sub-grids). Where the file is written
+sources, drawings; each step copied in by :mod:`~ebapf_sim.recording.capture`),
+:mod:`~ebapf_sim.recording.channel` (how hand-overs reach the writer) and :mod:`~ebapf_sim.recording.style`
+(entity paths, colours, scales, field sub-grids). Where the file is written
 (the writer process, :mod:`~ebapf_sim.recording.serve`, or this process): :mod:`~ebapf_sim.recording.writer`
 (streams, files, static world, properties), :mod:`~ebapf_sim.recording.encode`,
 :mod:`~ebapf_sim.recording.columns` and :mod:`~ebapf_sim.recording.template` (the ``send_columns``
