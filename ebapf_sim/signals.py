@@ -4,12 +4,14 @@ its exit, which skips the interpreter's teardown."""
 
 from __future__ import annotations
 
+import _thread
 import atexit
 import contextlib
 import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any, NoReturn
 
@@ -44,13 +46,20 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def _interrupt_soon() -> None:
+    time.sleep(0.01)
+    _thread.interrupt_main()
+
+
 def cli_startup() -> None:
     """Make SIGINT and SIGTERM end the command line with one line and exit 130, from now on.
 
     Called first thing when the ``ebapf`` command (or ``python -m ebapf_sim``) starts, before the
     heavy imports: SIGTERM raises ``KeyboardInterrupt`` as Ctrl-C does, and a ``KeyboardInterrupt``
     nobody handles (one during the imports, say) prints ``interrupted`` instead of a traceback and
-    exits 130. The commands' own handlers (which finalise recordings and keep rows) run as before.
+    exits 130. The commands' own handlers (which finalise recordings and keep rows) run as before. A
+    ``KeyboardInterrupt`` that Python could only print and drop (raised inside a callback from C code) is
+    raised again in the main thread.
     """
     if threading.current_thread() is not threading.main_thread():
         return
@@ -66,6 +75,18 @@ def cli_startup() -> None:
         previous(kind, value, tb)
 
     sys.excepthook = hook
+    previous_unraisable = sys.unraisablehook
+
+    def unraisable(info: Any) -> None:
+        # a Ctrl-C that lands in a callback from C (numba loading its cache at the first call of a kernel) would
+        # be printed and dropped, and the command would go on: raise it again, in the main thread, once this hook
+        # has returned (from another thread: in the hook itself it would be dropped again)
+        if info.exc_type is not None and issubclass(info.exc_type, KeyboardInterrupt):
+            _thread.start_new_thread(_interrupt_soon, ())  # (a Thread's start() waits: the hook would get it)
+            return
+        previous_unraisable(info)
+
+    sys.unraisablehook = unraisable
 
 
 def cli_exit(code: object) -> NoReturn:

@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -562,3 +563,42 @@ def test_a_real_recording_passes_the_view_check(tmp_path):
     assert cli("run", "paper_collinear", "-c", "apf", "--max-steps", "20", "--record", str(out)).exit_code == 0
     assert out.read_bytes()[:4] == RRD_MAGIC
     assert load_world(WORLDS / "paper_collinear.toml").name == "paper-collinear"
+
+
+def test_a_ctrl_c_that_typer_answers_itself_still_says_interrupted(monkeypatch, capsys):
+    """A KeyboardInterrupt outside a command's own handler (here: while it opens the world) is turned into a
+    silent exit 130 by typer; the command line still says ``interrupted``, once."""
+    import ebapf_sim.cli.run
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ebapf_sim.cli.run, "open_world", interrupted)
+    with pytest.raises(SystemExit) as exc:
+        app(args=["run", "paper_collinear"])
+    assert exc.value.code == 130
+    assert capsys.readouterr().err == "interrupted\n"
+
+
+def test_a_ctrl_c_dropped_in_a_callback_from_c_is_raised_again():
+    """Python prints and drops a KeyboardInterrupt raised inside a callback from C (numba loading its cache);
+    the command line's start-up raises it again in the main thread."""
+    code = textwrap.dedent("""
+        import ctypes, sys, time
+        from ebapf_sim import signals
+        if sys.argv[1] == "cli":
+            signals.cli_startup()
+        def callback():
+            raise KeyboardInterrupt
+        ctypes.CFUNCTYPE(None)(callback)()
+        try:
+            for _ in range(500):
+                time.sleep(0.001)
+            print("went on")
+        except KeyboardInterrupt:
+            print("interrupted")
+    """)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    got = {mode: subprocess.run([sys.executable, "-c", code, mode], env=env, capture_output=True, text=True,
+                                timeout=60).stdout.strip() for mode in ("plain", "cli")}
+    assert got == {"plain": "went on", "cli": "interrupted"}

@@ -19,6 +19,7 @@ import typer  # noqa: E402
 from typer._click.exceptions import ClickException, NoArgsIsHelpError  # noqa: E402
 
 from ebapf_sim.cli import bench, compare, controllers, run, view, worlds  # noqa: E402
+from ebapf_sim.cli.common import interrupt_said  # noqa: E402
 from ebapf_sim.signals import cli_exit  # noqa: E402
 
 
@@ -49,6 +50,8 @@ class _App(typer.Typer):
         except typer.Abort:
             sys.stderr.write("interrupted\n")
             sys.exit(130)
+        if code == signals.INTERRUPT_EXIT and not interrupt_said():  # typer's own answer to a Ctrl-C outside the
+            sys.stderr.write("interrupted\n")                       # commands' handlers (while typer loads): silent
         sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -26,6 +26,7 @@ from ebapf_sim.cli.common import (
     SetOpt,
     err,
     fail,
+    interrupted,
     note_optimal,
     num,
     open_world,
@@ -91,9 +92,8 @@ def bench_cmd(
     except OutputWriteError as exc:
         raise write_failed(exc) from None
     except KeyboardInterrupt:
-        err.print(f"interrupted: {shown.done} of {shown.total} episodes done; their rows are kept in {out_path} "
-                  "(finish the sweep with --resume)", soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise interrupted(f"interrupted: {shown.done} of {shown.total} episodes done; their rows are kept in "
+                          f"{out_path} (finish the sweep with --resume)") from None
     out.print(f"sweep: {shown.total} episodes in {time.perf_counter() - t0:.2f} s ({where})")
     summaries = summarize(rows)
     print_table(_bench_table(summaries))

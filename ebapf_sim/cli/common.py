@@ -37,6 +37,22 @@ class BadInput(Exception):
     """Bad user input: reported as one line, exit status 2."""
 
 
+_interrupt_said = False
+
+
+def interrupted(message: str = "interrupted") -> typer.Exit:
+    """Say on stderr, in one line, what an interrupted command keeps, and return the exit to raise (status 130)."""
+    global _interrupt_said
+    err.print(message, soft_wrap=True)
+    _interrupt_said = True
+    return typer.Exit(130)
+
+
+def interrupt_said() -> bool:
+    """Whether a command has said how it was interrupted (typer turns any other Ctrl-C into a silent 130)."""
+    return _interrupt_said
+
+
 def fail(message: str) -> typer.Exit:
     """Print ``error: MESSAGE`` (one line) to stderr; the exit (status 2) to raise."""
     err.print(f"error: {message}", markup=False, soft_wrap=True)

@@ -30,8 +30,8 @@ from ebapf_sim.cli.common import (
     SeedsOpt,
     SetOpt,
     StartOpt,
-    err,
     fail,
+    interrupted,
     map_options,
     note_optimal,
     num,
@@ -83,9 +83,8 @@ def compare(
             counter.show = show
             rows = bench.run_serial(tasks, recorder_for=first, on_row=counter)
     except KeyboardInterrupt:
-        err.print(f"interrupted after {counter.done} of {len(tasks)} episodes"
-                  + (f"; the recording {rec_path} keeps the runs so far" if shared is not None else ""))
-        raise typer.Exit(130) from None
+        kept = f"; the recording {rec_path} keeps the runs so far" if shared is not None else ""
+        raise interrupted(f"interrupted after {counter.done} of {len(tasks)} episodes{kept}") from None
     finally:
         try:
             if shared is not None:

@@ -20,8 +20,8 @@ from ebapf_sim.cli.common import (
     RaysOpt,
     ScenOpt,
     StartOpt,
-    err,
     fail,
+    interrupted,
     map_options,
     note_optimal,
     open_world,
@@ -83,8 +83,8 @@ def run(
                               compute_optimal=True)
         except KeyboardInterrupt:
             kept = recorder is not None and recorder.begun and path is not None and path.exists()
-            err.print("interrupted: " + (f"the recording {path} keeps the steps so far" if kept else "stopped"))
-            raise typer.Exit(130) from None
+            raise interrupted("interrupted: " + (f"the recording {path} keeps the steps so far" if kept
+                                                 else "stopped")) from None
         except OutputWriteError as exc:
             raise write_failed(exc) from None
         except (ParamError, WorldError) as exc:  # a check that needs the world and the robot together

@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from ebapf_sim.cli.common import err, fail
+from ebapf_sim.cli.common import err, fail, interrupted
 
 RRD_MAGIC = b"RRF2"
 """The first bytes of every ``.rrd`` file rerun-sdk 0.41 writes."""
@@ -45,4 +45,4 @@ def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
     try:
         raise typer.Exit(subprocess.call(cmd))
     except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+        raise interrupted() from None
