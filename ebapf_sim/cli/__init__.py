@@ -37,6 +37,7 @@ class _App(typer.Typer):
         return None
 
     def _main(self, *args: Any, **kwargs: Any) -> None:
+        interrupt_said(clear=True)
         try:
             code = super().__call__(*args, standalone_mode=False, **kwargs)
         except NoArgsIsHelpError as exc:  # the help has been printed

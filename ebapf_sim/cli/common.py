@@ -48,9 +48,14 @@ def interrupted(message: str = "interrupted") -> typer.Exit:
     return typer.Exit(130)
 
 
-def interrupt_said() -> bool:
-    """Whether a command has said how it was interrupted (typer turns any other Ctrl-C into a silent 130)."""
-    return _interrupt_said
+def interrupt_said(*, clear: bool = False) -> bool:
+    """Whether the command has said how it was interrupted (typer turns any other Ctrl-C into a silent 130);
+    ``clear``: and forget it (a new command starts)."""
+    global _interrupt_said
+    said = _interrupt_said
+    if clear:
+        _interrupt_said = False
+    return said
 
 
 def fail(message: str) -> typer.Exit:
