@@ -23,8 +23,10 @@ from ebapf_sim.types import FieldImage, StepRecord
 
 BATCH_STEPS = 250
 """Steps buffered before they are handed to the writer. The writer works while the episode runs, so this
-bounds what is left for it to do when the episode ends (and what an interrupted process can lose); each
-batch becomes one chunk per entity (a 20,000-step episode: 80 batches)."""
+bounds what is left for it to do when the episode ends (and what a killed process can lose); the writer
+joins the batches into chunks of :data:`~ebapf_sim.recording.writer.CHUNK_STEPS` steps (a 20,000-step episode:
+80 batches, 20 chunks per entity). A full batch leaves when the next step comes (the last one with the final
+pose)."""
 FRAMES_MAX = 32
 """Field images kept at most before they are handed over (each holds a copy of its potential: 64 KB at
 128 x 128)."""
