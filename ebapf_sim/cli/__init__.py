@@ -51,8 +51,9 @@ class _App(typer.Typer):
         except typer.Abort:
             sys.stderr.write("interrupted\n")
             sys.exit(130)
-        if code == signals.INTERRUPT_EXIT and not interrupt_said():  # typer's own answer to a Ctrl-C outside the
-            sys.stderr.write("interrupted\n")                       # commands' handlers (while typer loads): silent
+        # typer answers a Ctrl-C outside the commands' own handlers (while it loads, say) with a silent 130
+        if code == signals.INTERRUPT_EXIT and not interrupt_said():
+            sys.stderr.write("interrupted\n")
         sys.exit(code if isinstance(code, int) else 0)
 
 
