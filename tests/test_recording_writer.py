@@ -74,7 +74,8 @@ def test_the_writer_process_runs_this_ebapf_sim_whatever_the_current_directory_h
     out = tmp_path / "d.rrd"
     script = textwrap.dedent(f"""
         import sys
-        sys.path.remove('') if '' in sys.path else None
+        if '' in sys.path:  # (this process must not take the decoy either)
+            sys.path.remove('')
         sys.path.insert(0, {str(ROOT)!r})
         from ebapf_sim import load_world, run_episode
         from ebapf_sim.recording import RerunRecorder

@@ -31,6 +31,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from ebapf_sim.fileio import write_all
+
 __all__ = ["WRITER_ENV", "InlineChannel", "ProcessChannel", "channel", "read_frame", "write_frame"]
 
 WRITER_ENV = "EBAPF_RECORD_WRITER"
@@ -165,7 +167,7 @@ class InlineChannel(_Channel):
 
 
 class ProcessChannel(_Channel):
-    """A writer process (``python -m ebapf_sim.recording.serve``), fed by a thread of this process."""
+    """A writer process (``python -P -m ebapf_sim.recording.serve``), fed by a thread of this process."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -252,17 +254,12 @@ class ProcessChannel(_Channel):
 
 
 def write_frame(fd: int, data: bytes) -> None:
-    """``data`` preceded by its length."""
-    view = memoryview(_HEADER.pack(len(data)) + data) if len(data) < 1 << 16 else None
-    if view is None:
-        _write_all(fd, memoryview(_HEADER.pack(len(data))))
-        view = memoryview(data)
-    _write_all(fd, view)
-
-
-def _write_all(fd: int, view: memoryview) -> None:
-    while view:
-        view = view[os.write(fd, view):]
+    """``data`` preceded by its length (one write for a small message)."""
+    if len(data) < 1 << 16:
+        write_all(fd, _HEADER.pack(len(data)) + data)
+    else:
+        write_all(fd, _HEADER.pack(len(data)))
+        write_all(fd, data)
 
 
 def read_frame(fd: int) -> bytearray | None:
