@@ -85,9 +85,24 @@ def _probe(p: Path) -> None:
 def write_all(fd: int, data: bytes) -> None:
     """Write all of ``data`` to the file descriptor ``fd`` (``os.write`` may write less); a write that
     makes no progress is a full device (``ENOSPC``)."""
-    view = memoryview(data)
-    while view:
-        n = os.write(fd, view)
+    write_all_of(fd, [data])
+
+
+_IOV_MAX = 512  # buffers per writev call (POSIX guarantees at least 16; Linux takes 1024)
+
+
+def write_all_of(fd: int, parts: list) -> None:
+    """Write all of ``parts`` (bytes-like objects, in order) to ``fd`` with as few calls as they allow
+    (``os.writev``; each call may write less than it was given); no progress is a full device (``ENOSPC``)."""
+    views = [v for v in (memoryview(p).cast("B") for p in parts) if v.nbytes]
+    while views:
+        n = os.writev(fd, views[:_IOV_MAX]) if len(views) > 1 else os.write(fd, views[0])
         if n == 0:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        view = view[n:]
+        k = 0
+        while k < len(views) and n >= views[k].nbytes:
+            n -= views[k].nbytes
+            k += 1
+        del views[:k]
+        if n:
+            views[0] = views[0][n:]

@@ -4,6 +4,7 @@ file or no file and one line saying why."""
 
 import os
 import pathlib
+import pickle
 import signal
 import subprocess
 import sys
@@ -11,6 +12,7 @@ import textwrap
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from ebapf_sim.episode import run_episode
@@ -203,24 +205,49 @@ def test_recordings_from_several_threads_share_the_writer_and_match_sequential_o
 def test_frames_survive_any_length_and_split_reads(tmp_path):
     r, w = os.pipe()
     sizes = [0, 1, 7, 65535, 65536, 65537, 3 << 20]
-    payloads = [os.urandom(n) for n in sizes]
+    payloads = [(os.urandom(n), [os.urandom(m) for m in sizes[: k % 4]]) for k, n in enumerate(sizes)]
 
     def feed():
-        for p in payloads:
-            ch.write_frame(w, p)
+        for data, buffers in payloads:
+            ch.write_frame(w, data, buffers)
         os.close(w)
 
     t = threading.Thread(target=feed)
     t.start()
     got = []
     while (frame := ch.read_frame(r)) is not None:
-        got.append(bytes(frame))
+        got.append((bytes(frame[0]), [bytes(b) for b in frame[1]]))
     t.join()
     os.close(r)
     assert got == payloads
-    r, w = os.pipe()  # a message cut short is an error, not a shorter message
-    os.write(w, (100).to_bytes(8, "little") + b"x" * 10)
+    for head in (ch._HEADER.pack(100, 0) + b"x" * 10,  # a message cut short is an error, not a shorter message
+                 ch._HEADER.pack(0, 2) + (5).to_bytes(8, "little"),  # (its buffers' lengths too)
+                 ch._HEADER.pack(1, 1) + (5).to_bytes(8, "little") + b"xab"):  # (and its buffers)
+        r, w = os.pipe()
+        os.write(w, head)
+        os.close(w)
+        with pytest.raises(EOFError):
+            ch.read_frame(r)
+        os.close(r)
+
+
+def test_messages_arrays_travel_out_of_band_and_arrive_equal():
+    """A batch's arrays leave as they are (not copied into the pickle) and the writer gets equal, writable arrays."""
+    rows = np.arange(800.0).reshape(200, 4)  # (all of the message fits in the pipe)
+    message = ("batch", (1, "", {"odd": np.arange(3, dtype=np.uint8), "rows": rows,
+                                "ends": rows[:, :2].astype(np.float32), "every_other": rows[::2],
+                                "fortran": np.asfortranarray(rows), "text": "x"}))
+    buffers: list = []
+    data = pickle.dumps(message, protocol=5, buffer_callback=buffers.append)
+    assert len(data) < rows.nbytes  # the contiguous arrays are not in the pickle
+    r, w = os.pipe()
+    ch.write_frame(w, data, [b.raw() for b in buffers])
     os.close(w)
-    with pytest.raises(EOFError):
-        ch.read_frame(r)
+    frame = ch.read_frame(r)
     os.close(r)
+    method, (sid, root, got) = pickle.loads(frame[0], buffers=frame[1])
+    assert (method, sid, root, got["text"]) == ("batch", 1, "", "x")
+    for key in ("odd", "rows", "ends", "every_other", "fortran"):
+        want = message[1][2][key]
+        assert got[key].dtype == want.dtype and np.array_equal(got[key], want)
+        assert got[key].flags.writeable and got[key].ctypes.data % 8 == 0  # (arrow takes aligned memory only)

@@ -36,7 +36,7 @@ _STEP, _TIME, _POS = 0, 1, slice(2, 4)
 _FORCES = slice(4, 4 + 2 * len(FORCES))
 _METRICS = 4 + 2 * len(FORCES)
 _NCOL = _METRICS + len(METRICS)
-# a row as StepBuffer.append keeps it: the velocity where the speed and |F| go (they are worked out per batch)
+# a row as StepBuffer.append keeps it: the velocity where the speed and |F| go (the writer works them out: metrics_of)
 _SPEED, _FORCE = _METRICS + METRICS.index("speed"), _METRICS + METRICS.index("force")
 assert (_SPEED, _FORCE, _NCOL) == (_METRICS + 1, _METRICS + 2, 16)  # the layout put_step writes
 assert FORCES[-1] == "f_total"
@@ -44,7 +44,8 @@ assert FORCES[-1] == "f_total"
 
 @dataclass
 class Steps:
-    """The rows of a batch of steps (see :class:`StepBuffer`): ``rows`` ``(n, columns)``, the beams' end
+    """The rows of a batch of steps (see :class:`StepBuffer`): ``rows`` ``(n, columns)`` (the velocity where the
+    speed and ``|F|`` go: :func:`metrics_of` works them out), the beams' end
     points ``ends`` ``(m, rays, 2)`` float32 and hit mask ``hit`` of its ``m`` steps (``n - 1`` when the last row
     is a final pose, else ``n``), the cells added (``occ``, ``occ_len[i]`` of them at row ``i``), whether the
     last row is a final pose, and the last position before the batch."""
@@ -61,17 +62,18 @@ class Steps:
 @dataclass
 class Frames:
     """Field images of one shape (``key`` = ``(shape, x0, y0, cell)``), in order: their steps, times, the step
-    buffer's row each was logged before, the potential ``u`` ``(k, ny, nx)`` (as the images had it), and the
-    force at the arrow sub-grid ``ax``, ``ay``; ``u_max`` their colour range (J)."""
+    buffer's row each was logged before, each one's potential ``u`` ``(ny, nx)`` (as the image had it) and force
+    at the arrow sub-grid ``ax``, ``ay`` (one array per image: the writer stacks them); ``u_max`` their colour
+    range (J)."""
 
     key: tuple
     u_max: float
     steps: np.ndarray
     times: list[float]
     rows: np.ndarray
-    u: np.ndarray
-    ax: np.ndarray
-    ay: np.ndarray
+    u: list[np.ndarray]
+    ax: list[np.ndarray]
+    ay: list[np.ndarray]
 
 
 @dataclass
@@ -98,8 +100,8 @@ class StepBuffer:
     """The steps of the next batch, in preallocated arrays: per step one compiled call
     (:func:`~ebapf_sim.recording.capture.put_step`) writes its scalars (step, time, position, the four forces, the
     distance to the goal, the velocity, the clearance) into a row and its beams' end points (float32) and hit
-    mask, and a copy of the cells it added is kept; :meth:`take` hands the arrays of a batch over (the speed and
-    |F| are worked out there) and starts new ones.
+    mask, and a copy of the cells it added is kept; :meth:`take` hands the arrays of a batch over and starts new
+    ones (the speed and |F| are the writer's: :func:`metrics_of`).
 
     Nothing of a step is kept by reference: its values are copied when it comes (keeping the step's own
     objects alive for a batch slows every phase of the loop down).
@@ -165,11 +167,6 @@ class StepBuffer:
         if not n:
             return None
         rows = self._rows[:n]
-        # the velocity -> the speed, f_total -> |F| (math.hypot, as each step's own would have been)
-        hyp = math.hypot
-        speed = [hyp(vx, vy) for vx, vy in rows[:, _SPEED:_FORCE + 1].tolist()]
-        rows[:, _FORCE] = [hyp(fx, fy) for fx, fy in rows[:, _FORCES.stop - 2:_FORCES.stop].tolist()]
-        rows[:, _SPEED] = speed
         m = n - self.final_pose
         ends, hit = self._ends[:m], self._hits[:m]
         occ_len = np.zeros(n, np.int64)
@@ -180,6 +177,16 @@ class StepBuffer:
         self.prev = rows[n - 1, _POS].copy()
         self._new()
         return out
+
+
+def metrics_of(rows: np.ndarray) -> np.ndarray:
+    """A batch's metrics ``(n, len(METRICS))`` as the writer logs them, from its rows: each row's velocity -> its
+    speed, ``f_total`` -> ``|F|`` (``math.hypot``, as each step's own would have been)."""
+    out = rows[:, _METRICS:_NCOL].copy()
+    hyp = math.hypot
+    out[:, _SPEED - _METRICS] = [hyp(vx, vy) for vx, vy in rows[:, _SPEED:_FORCE + 1].tolist()]
+    out[:, _FORCE - _METRICS] = [hyp(fx, fy) for fx, fy in rows[:, _FORCES.stop - 2:_FORCES.stop].tolist()]
+    return out
 
 
 class FrameBuffer:
@@ -209,8 +216,8 @@ class FrameBuffer:
         if not frames:
             return None
         return Frames(self.geometry.key, self.u_max, np.array([f[0] for f in frames], np.int64), [f[1] for f in frames],
-                      np.array([f[2] for f in frames], np.int64), np.stack([f[3] for f in frames]),
-                      np.stack([f[4] for f in frames]), np.stack([f[5] for f in frames]))
+                      np.array([f[2] for f in frames], np.int64), [f[3] for f in frames], [f[4] for f in frames],
+                      [f[5] for f in frames])
 
 
 def scene_of(world: Any) -> dict[str, Any]:

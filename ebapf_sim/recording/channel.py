@@ -2,8 +2,8 @@
 this process.
 
 By default a recording is written by a **writer process** (:class:`ProcessChannel`), started the first
-time this process records and kept for the next recordings: the episode hands each batch over (pickled, a
-copy of its arrays) and goes on stepping while the writer turns it into columns, encodes and writes them on
+time this process records and kept for the next recordings: the episode hands each batch over (pickled; its
+arrays go as they are, out of band, written from their own memory by a thread of this process) and goes on stepping while the writer turns it into columns, encodes and writes them on
 the machine's other core. Rerun is then never imported by the episode's process. ``close`` waits until the
 file is finished (and synced); nothing is lost when the episode's process is interrupted or killed: the
 writer finishes every file it was writing when its input ends. It runs in its own session, so a Ctrl-C at
@@ -13,7 +13,8 @@ the terminal reaches only the episode, which closes its recording as ``interrupt
 the same file. It is also what happens when no writer process can be started.
 
 Messages are the writer's methods and arguments (see :mod:`ebapf_sim.recording.writer`), pickled with
-protocol 5 and framed by their length; the writer answers a stream's ``error``, ``failed`` and ``closed``
+protocol 5 (arrays out of band: not copied into the pickle) and framed by their lengths (:func:`write_frame`); a
+message's arrays are the writer's once it is sent (nothing here changes them after). The writer answers a stream's ``error``, ``failed`` and ``closed``
 (its own framed messages), read by a thread of this process.
 """
 
@@ -31,7 +32,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ebapf_sim.fileio import write_all
+from ebapf_sim.fileio import write_all_of
 
 __all__ = ["WRITER_ENV", "InlineChannel", "ProcessChannel", "channel", "read_frame", "write_frame"]
 
@@ -41,7 +42,7 @@ PENDING_MAX = 64 << 20
 """Bytes handed over and not yet taken by the writer process before a hand-over waits for it."""
 SCENES_KEPT = 4
 """Worlds the writer keeps the drawing of (a recorded sweep draws the same world again)."""
-_HEADER = struct.Struct("<Q")
+_HEADER = struct.Struct("<QI")  # the pickle's bytes, its out-of-band buffers (then their lengths)
 _PIPE_BYTES = 1 << 20
 
 _lock = threading.Lock()
@@ -184,7 +185,7 @@ class ProcessChannel(_Channel):
             import fcntl
 
             fcntl.fcntl(self._out, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
-        self._queue: collections.deque[bytes | None] = collections.deque()
+        self._queue: collections.deque[tuple[bytes, list] | None] = collections.deque()
         self._cv = threading.Condition()
         self._pending = 0
         self._sender = threading.Thread(target=self._send_loop, name="rrd-writer-feed", daemon=True)
@@ -198,12 +199,15 @@ class ProcessChannel(_Channel):
         return self.replies.ended is None
 
     def _put(self, method: str, args: tuple) -> None:
-        data = pickle.dumps((method, args), protocol=5)
+        buffers: list[pickle.PickleBuffer] = []
+        data = pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
+        message = (data, [b.raw() for b in buffers])
+        size = _size(message)
         with self._cv:
             while self._pending > PENDING_MAX and self.replies.ended is None:
                 self._cv.wait()
-            self._queue.append(data)
-            self._pending += len(data)
+            self._queue.append(message)
+            self._pending += size
             self._cv.notify_all()
 
     def _send_loop(self) -> None:
@@ -212,12 +216,12 @@ class ProcessChannel(_Channel):
                 with self._cv:
                     while not self._queue:
                         self._cv.wait()
-                    data = self._queue.popleft()
-                if data is None:
+                    message = self._queue.popleft()
+                if message is None:
                     break
-                write_frame(self._out, data)
+                write_frame(self._out, *message)
                 with self._cv:
-                    self._pending -= len(data)
+                    self._pending -= _size(message)
                     self._cv.notify_all()
         except OSError:  # the writer has gone: the reader says why
             pass
@@ -227,8 +231,8 @@ class ProcessChannel(_Channel):
 
     def _read_loop(self) -> None:
         try:
-            while (data := read_frame(self._in)) is not None:
-                self.replies.put(*pickle.loads(data))
+            while (frame := read_frame(self._in)) is not None:
+                self.replies.put(*pickle.loads(frame[0], buffers=frame[1]))
         except (OSError, EOFError, pickle.UnpicklingError):
             pass
         status = self.proc.wait()
@@ -253,25 +257,39 @@ class ProcessChannel(_Channel):
         self._reader.join(timeout)
 
 
-def write_frame(fd: int, data: bytes) -> None:
-    """``data`` preceded by its length (one write for a small message)."""
-    if len(data) < 1 << 16:
-        write_all(fd, _HEADER.pack(len(data)) + data)
-    else:
-        write_all(fd, _HEADER.pack(len(data)))
-        write_all(fd, data)
+def write_frame(fd: int, data: bytes, buffers: list | tuple = ()) -> None:
+    """A pickle's ``data`` and its out-of-band ``buffers`` (contiguous bytes-like objects, see
+    :class:`pickle.PickleBuffer`), preceded by their lengths: ``<QI>`` (the data's, how many buffers), one ``<Q>``
+    per buffer, the data, the buffers (written from their own memory: one ``writev`` while the pipe takes it)."""
+    lengths = [memoryview(b).nbytes for b in buffers]
+    head = _HEADER.pack(len(data), len(lengths)) + struct.pack(f"<{len(lengths)}Q", *lengths)
+    write_all_of(fd, [head, data, *buffers])
 
 
-def read_frame(fd: int) -> bytearray | None:
-    """The next framed message, or ``None`` at the end of the input."""
+def read_frame(fd: int) -> tuple[bytearray, list[bytearray]] | None:
+    """The next framed message, ``(data, buffers)`` (``pickle.loads(data, buffers=buffers)``), or ``None`` at the
+    end of the input. Each buffer is read into memory of its own: aligned, as arrays handed to arrow must be."""
     head = _read_exactly(fd, _HEADER.size)
     if head is None:
         return None
-    (n,) = _HEADER.unpack(head)
-    data = _read_exactly(fd, n) if n else bytearray()
+    n, k = _HEADER.unpack(head)
+    lengths = struct.unpack(f"<{k}Q", _read_inside(fd, 8 * k)) if k else ()
+    data = _read_inside(fd, n)
+    return data, [_read_inside(fd, m) for m in lengths]
+
+
+def _read_inside(fd: int, n: int) -> bytearray:
+    """``n`` bytes of a message already begun (:class:`EOFError` if the input ends before them)."""
+    if not n:
+        return bytearray()
+    data = _read_exactly(fd, n)
     if data is None:
         raise EOFError("the input ended inside a message")
     return data
+
+
+def _size(message: tuple[bytes, list]) -> int:
+    return len(message[0]) + sum(memoryview(b).nbytes for b in message[1])
 
 
 def _read_exactly(fd: int, n: int) -> bytearray | None:

@@ -16,7 +16,7 @@ import pyarrow as pa
 import rerun as rr
 
 from ebapf_sim.recording import columns as col
-from ebapf_sim.recording.buffer import _FORCES, _METRICS, _POS, _STEP, _TIME, Frames, Steps
+from ebapf_sim.recording.buffer import _FORCES, _POS, _STEP, _TIME, Frames, Steps, metrics_of
 from ebapf_sim.recording.style import FORCES, METRICS, FieldGeometry, entity_path, force_arrows
 from ebapf_sim.recording.template import Template
 
@@ -103,6 +103,7 @@ def step_batches(steps: Steps, root: str, surfaces: Surfaces) -> Iterator[Batch]
     the path and the distance to the goal, so the other entities get one row fewer.
     """
     rows = steps.rows
+    metrics = metrics_of(rows)
     n = rows.shape[0]
     m = n - 1 if steps.final_pose else n
     stamps, times = rows[:, _STEP].astype(np.int64), rows[:, _TIME].copy()
@@ -114,7 +115,7 @@ def step_batches(steps: Steps, root: str, surfaces: Surfaces) -> Iterator[Batch]
     xyz = np.column_stack([pos, surfaces.heights(pos)])
     yield entity_path("surface_robot", root), every, [col.triples(rr.Points3D.descriptor_positions(), xyz)]
     metric = rr.Scalars.descriptor_scalars()
-    yield entity_path(METRICS[0], root), every, [col.scalars(metric, rows[:, _METRICS])]
+    yield entity_path(METRICS[0], root), every, [col.scalars(metric, metrics[:, 0])]
     occ_len = steps.occ_len
     if occ_len.any():
         cut = np.flatnonzero(occ_len)  # only the steps that added cells
@@ -125,7 +126,7 @@ def step_batches(steps: Steps, root: str, surfaces: Surfaces) -> Iterator[Batch]
     idx = every if m == n else col.time_columns(stamps[:m].copy(), times[:m].copy())
     pos = pos[:m]
     for i, name in enumerate(METRICS[1:], start=1):
-        yield entity_path(name, root), idx, [col.scalars(metric, rows[:m, _METRICS + i])]
+        yield entity_path(name, root), idx, [col.scalars(metric, metrics[:m, i])]
     arrows = force_arrows(rows[:m, _FORCES].reshape(-1, 2)).reshape(m, len(FORCES), 2)  # all four at once
     origins = col.pairs(rr.Arrows2D.descriptor_origins(), pos)  # the same column for the four entities
     for i, key in enumerate(FORCES):
@@ -158,11 +159,11 @@ def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfac
     The quantisation, the arrows and the surfaces of all the images are computed together (stacked arrays:
     the same values, element by element, as one image at a time)."""
     g, k = t.geometry, len(frames.steps)
-    q = np.rint(np.clip(frames.u, 0.0, t.u_max) * (255.0 / t.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
+    q = np.rint(np.clip(np.stack(frames.u), 0.0, t.u_max) * (255.0 / t.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
     if surfaces is not None:
         for row, qi in zip(frames.rows, q, strict=True):
             surfaces.add(int(row), g, qi)
-    vectors = g.arrow_vectors(frames.ax, frames.ay)
+    vectors = g.arrow_vectors(np.stack(frames.ax), np.stack(frames.ay))
     index = [rr.TimeColumn("step", sequence=frames.steps),
              rr.TimeColumn("sim_time", duration=nanoseconds(frames.times))]
     out = [(entity_path("potential", root), index, t.potential.columns(k, buffer=[qi.tobytes() for qi in q])),

@@ -1,7 +1,7 @@
 """The writer process: ``python -m ebapf_sim.recording.serve`` (started by
 :class:`~ebapf_sim.recording.channel.ProcessChannel`; not a command for people).
 
-Reads framed, pickled messages ``(method, args)`` on its standard input and calls the
+Reads framed, pickled messages ``(method, args)`` (their arrays out of band) on its standard input and calls the
 :class:`~ebapf_sim.recording.writer.Writer`'s methods with them; writes the writer's reports, framed and
 pickled ``(kind, sid, info)``, on its standard output (anything else printed goes to standard error). When
 its input ends (the episode's process has exited, or was killed) it finishes every file still open and
@@ -37,12 +37,12 @@ def main() -> int:
     writer = Writer(report)
     while True:
         try:
-            data = read_frame(0)
+            frame = read_frame(0)
         except (EOFError, OSError):  # the sender died inside a message: the rest is lost, the files are kept
-            data = None
-        if data is None:
+            frame = None
+        if frame is None:
             break
-        method, args = pickle.loads(data)
+        method, args = pickle.loads(frame[0], buffers=frame[1])
         try:
             getattr(writer, method)(*args)
         except Exception:  # a message the writer could not even route (the stream's own failures are its own)
