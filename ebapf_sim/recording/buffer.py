@@ -211,7 +211,7 @@ class FrameBuffer:
                              g.arrow_samples(image.fy)))
 
     def take(self) -> Frames | None:
-        """The images so far, stacked (``None`` if there are none)."""
+        """The images so far (``None`` if there are none): one array each, stacked by the writer."""
         frames, self._frames = self._frames, []
         if not frames:
             return None
