@@ -3,19 +3,21 @@ this process.
 
 By default a recording is written by a **writer process** (:class:`ProcessChannel`), started the first
 time this process records and kept for the next recordings: the episode hands each batch over (pickled; its
-arrays go as they are, out of band, written from their own memory by a thread of this process) and goes on stepping while the writer turns it into columns, encodes and writes them on
-the machine's other core. Rerun is then never imported by the episode's process. ``close`` waits until the
-file is finished (and synced); nothing is lost when the episode's process is interrupted or killed: the
-writer finishes every file it was writing when its input ends. It runs in its own session, so a Ctrl-C at
-the terminal reaches only the episode, which closes its recording as ``interrupted``.
+arrays go as they are, out of band, written from their own memory by a thread of this process) and goes on
+stepping while the writer turns it into columns, encodes and writes them on the machine's other core. Rerun
+is then never imported by the episode's process. ``close`` waits until the file is finished (and synced);
+nothing is lost when the episode's process is interrupted or killed: the writer finishes every file it was
+writing when its input ends. It runs in its own session, so a Ctrl-C at the terminal reaches only the
+episode, which closes its recording as ``interrupted``.
 
 ``EBAPF_RECORD_WRITER=inline`` writes in this process instead (:class:`InlineChannel`): the same messages,
 the same file. It is also what happens when no writer process can be started.
 
 Messages are the writer's methods and arguments (see :mod:`ebapf_sim.recording.writer`), pickled with
-protocol 5 (arrays out of band: not copied into the pickle) and framed by their lengths (:func:`write_frame`); a
-message's arrays are the writer's once it is sent (nothing here changes them after). The writer answers a stream's ``error``, ``failed`` and ``closed``
-(its own framed messages), read by a thread of this process.
+protocol 5 (arrays out of band: not copied into the pickle) and framed by their lengths
+(:func:`write_frame`); a message's arrays are the writer's once it is sent (nothing here changes them
+after). The writer answers a stream's ``error``, ``failed`` and ``closed`` (its own framed messages), read
+by a thread of this process.
 """
 
 from __future__ import annotations

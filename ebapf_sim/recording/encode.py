@@ -159,7 +159,8 @@ def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfac
     The quantisation, the arrows and the surfaces of all the images are computed together (stacked arrays:
     the same values, element by element, as one image at a time)."""
     g, k = t.geometry, len(frames.steps)
-    q = np.rint(np.clip(np.stack(frames.u), 0.0, t.u_max) * (255.0 / t.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
+    u = np.stack(frames.u)
+    q = np.rint(np.clip(u, 0.0, t.u_max) * (255.0 / t.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
     if surfaces is not None:
         for row, qi in zip(frames.rows, q, strict=True):
             surfaces.add(int(row), g, qi)
