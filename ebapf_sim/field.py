@@ -619,15 +619,12 @@ def _add_sources(known: np.ndarray, u: np.ndarray, fx: np.ndarray, fy: np.ndarra
 def _source_box(x: float, y: float, reach: float, n_rows: int, n_cols: int, st: int, gx0: float, gy0: float,
                 cell: float) -> tuple[int, int, int, int]:  # pragma: no cover - compiled
     """``(r0, r1, k0, k1)``: the samples (rows ``r0:r1``, columns ``k0:k1``, clipped to the image; empty when
-    none) whose cell's lower-left corner is within ``reach`` of ``(x, y)`` along each axis.
-
-    Corners, not centres: below and left of the source this leaves out the samples whose centre lies in the
-    last half cell of ``reach`` (so a few pixels there miss the source's small outermost term; kept as the
-    image has always had it, see tests/test_field.py's xfail).
-    """
+    none) whose cell centre is within ``reach`` of ``(x, y)`` along each axis (sample ``k``'s centre is
+    ``g0 + (k * st + 0.5) * cell``): every sample :meth:`PotentialField.sample` gives a term of the source."""
     step = cell * st
-    k0 = max(math.ceil((x - reach - gx0) / step), 0)
-    k1 = min(math.floor((x + reach - gx0) / step) + 1, n_cols)
-    r0 = max(math.ceil((y - reach - gy0) / step), 0)
-    r1 = min(math.floor((y + reach - gy0) / step) + 1, n_rows)
+    half = 0.5 * cell
+    k0 = max(math.ceil((x - reach - gx0 - half) / step), 0)
+    k1 = min(math.floor((x + reach - gx0 - half) / step) + 1, n_cols)
+    r0 = max(math.ceil((y - reach - gy0 - half) / step), 0)
+    r1 = min(math.floor((y + reach - gy0 - half) / step) + 1, n_rows)
     return r0, r1, k0, k1

@@ -234,8 +234,7 @@ def test_every_image_pixel_is_the_sample_at_its_cell_centre_even_at_ties(max_sid
 def test_image_pixels_are_samples_with_several_overlapping_sources():
     """Sources that overlap, reach in from off the map, sit on a sampled cell's centre or reach no sample at all
     (saturating ones too): every pixel is still ``sample`` at its cell centre, before and after the map gains
-    cells, and the sources never stay in the cached images. (No sample lies in the last half cell of a source's
-    reach below or left of it: see the next test.)"""
+    cells, and the sources never stay in the cached images."""
     g = OccupancyGrid((-1.3, 0.7, 11.3, 11.0), 0.1)  # 126 x 103 cells -> every 2nd cell
     rng = np.random.default_rng(12)
     g.mark_points(rng.uniform((0.0, 1.0), (10.0, 10.5), size=(40, 2)))
@@ -259,15 +258,34 @@ def test_image_pixels_are_samples_with_several_overlapping_sources():
         np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.xfail(reason="known: a source's box starts at the first sample whose cell corner (not centre) is within "
-                          "reach, so the samples in the last half cell of reach below and left of it miss its term")
-def test_image_source_reaches_the_samples_in_the_last_half_cell_of_its_reach():
-    src = VirtualSource(ident=0, position=(5.05, 5.05), spawn_point=(5.05, 5.05), radius_m=1.0, gain=4.0,
-                        influence_m=0.97, born_step=0)  # reach 1.22 m; the cell centre 1.2 m below is within it
+@pytest.mark.parametrize("max_side", [None, 32])  # every cell; every 2nd cell
+def test_image_pixels_are_samples_with_sources_reaching_to_any_fraction_of_a_cell(max_side):
+    """Sources whose reach ends anywhere within a cell (random positions and influences) on every side: every
+    pixel is ``sample`` at its cell centre, bit for bit."""
+    g = OccupancyGrid((0.0, 0.0, 6.0, 5.0), 0.1)
+    rng = np.random.default_rng(5)
+    g.mark_points(rng.uniform((0.5, 0.5), (5.5, 4.5), size=(12, 2)))
+    sources = tuple(VirtualSource(ident=i, position=tuple(rng.uniform((0.5, 0.5), (5.5, 4.5))), spawn_point=(0.0, 0.0),
+                                  radius_m=1.0, gain=float(rng.uniform(1.0, 5.0)),
+                                  influence_m=float(rng.uniform(0.3, 1.5)), born_step=0) for i in range(6))
     f = field()
-    s = f.sample(5.05, 3.85, empty_grid(), GOAL, (src,))
-    assert s.u_src > 0.0
-    assert f.image(empty_grid(), GOAL, (src,)).u[38, 50] == np.float32(s.u)
+    img = f.image(g, GOAL, sources, max_side=max_side)
+    _assert_pixels_are_samples(f, g, img, 1 if max_side is None else 2, sources)
+
+
+def test_image_source_reaches_the_samples_in_the_last_half_cell_of_its_reach():
+    """A source's term reaches every pixel whose cell centre is within its reach, on every side of it (its box
+    used to start at the first cell whose lower-left corner was within reach: the samples in the last half cell
+    below and left of the source missed its term)."""
+    src = VirtualSource(ident=0, position=(5.05, 5.05), spawn_point=(5.05, 5.05), radius_m=1.0, gain=4.0,
+                        influence_m=0.97, born_step=0)  # reach 1.22 m; the cell centres 1.2 m away are within it
+    f = field()
+    img = f.image(empty_grid(), GOAL, (src,))
+    for (x, y), (row, col) in (((5.05, 3.85), (38, 50)), ((3.85, 5.05), (50, 38)), ((5.05, 6.25), (62, 50)),
+                               ((6.25, 5.05), (50, 62))):
+        s = f.sample(x, y, empty_grid(), GOAL, (src,))
+        assert s.u_src > 0.0
+        assert img.u[row, col] == np.float32(s.u), (x, y)
 
 
 def test_image_of_a_growing_map_is_kept_exact_cell_by_cell():
