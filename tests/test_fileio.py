@@ -1,10 +1,12 @@
 """check_writable: every reason a file cannot be written is one line naming the path, and nothing is written."""
 
+import errno
 import os
 import pathlib
 
 import pytest
 
+from ebapf_sim import fileio
 from ebapf_sim.fileio import UnwritablePathError, check_writable
 
 
@@ -41,3 +43,31 @@ def test_each_unwritable_path_names_its_reason(tmp_path, monkeypatch):
     with pytest.raises(UnwritablePathError, match="locked.csv: file is not writable"):
         check_writable(tmp_path / "locked.csv")
     assert isinstance(UnwritablePathError("x"), ValueError)
+
+
+def test_write_all_of_writes_every_part_in_order_however_little_each_call_takes(tmp_path, monkeypatch):
+    """Calls that take 1-3 bytes (across the parts' boundaries), empty parts, more parts than one writev takes;
+    and a call that makes no progress is a full device."""
+    parts = [b"", b"head", memoryview(b"abcdefgh")[2:], bytearray(b"x" * 700), b"", b"tail"]
+    parts += [b"%d," % k for k in range(600)]
+    out = tmp_path / "out.bin"
+    fd = os.open(out, os.O_WRONLY | os.O_CREAT)
+    calls = [0]
+    real_writev = os.writev
+
+    def little(fd_, buffers):
+        calls[0] += 1
+        assert len(buffers) <= fileio._IOV_MAX
+        take = 1 + calls[0] % 3
+        return real_writev(fd_, [bytes(b"".join(bytes(b) for b in buffers)[:take])])
+
+    monkeypatch.setattr(os, "writev", little)
+    monkeypatch.setattr(os, "write", lambda fd_, b: little(fd_, [b]))
+    fileio.write_all_of(fd, parts)
+    os.close(fd)
+    assert out.read_bytes() == b"".join(bytes(p) for p in parts)
+    monkeypatch.setattr(os, "writev", lambda fd_, buffers: 0)
+    monkeypatch.setattr(os, "write", lambda fd_, b: 0)
+    with pytest.raises(OSError) as info:
+        fileio.write_all_of(1, [b"abc", b"def"])
+    assert info.value.errno == errno.ENOSPC
