@@ -557,3 +557,35 @@ def test_rays_and_hits_are_each_step_s_scan(tmp_path, world_of):
         want = np.stack([np.broadcast_to(pos, points.shape), points], axis=1).astype(np.float32)
         np.testing.assert_array_equal(np.asarray(rays, np.float32), want)
         np.testing.assert_array_equal(np.asarray(ends, np.float32).reshape(-1, 2), points[hit].astype(np.float32))
+
+
+@pytest.mark.parametrize("batch_steps", [37, 250])
+def test_the_robot_on_the_surface_stands_on_the_latest_image_under_it(tmp_path, world_of, batch_steps):
+    """/field/surface/robot's height at each step is the surface of the latest field image logged at or before
+    that step, under the robot, however the steps were batched (images and steps come in different hand-overs,
+    and the writer builds a chunk's step columns at once)."""
+    from bisect import bisect_right
+
+    from ebapf_sim.recording.style import FieldGeometry
+
+    seen = {}
+
+    class Keep(CapturingRecorder):
+        def log_step(self, rec):
+            seen[rec.step] = rec.position.copy()
+            super().log_step(rec)
+
+    path = tmp_path / "surface.rrd"
+    rec = Keep(path, batch_steps=batch_steps)
+    result = run_episode(world_of("paper_wall_gap"), "ebapf", seed=0, max_steps=3000, recorder=rec)
+    seen[result.steps] = result.trajectory[-1]  # the final pose
+    steps, _, points = read_component(path, "/field/surface/robot", "Points3D:positions")
+    assert len(steps) > 1100 and len(rec.fields) > 10  # (two chunks; images from grid changes and sources)
+    u_max = read_recording(path).properties["field"]["u_max_j"]
+    image_steps = sorted(rec.fields)
+    for step, p in zip(steps.tolist(), points, strict=True):
+        f = rec.fields[image_steps[bisect_right(image_steps, step) - 1]]
+        g = FieldGeometry(f.u.shape, f.x0, f.y0, f.cell_m, u_max)
+        q = np.rint(np.clip(f.u, 0.0, u_max) * (255.0 / u_max)).astype(np.uint8)
+        want = np.float32(g.heights_at(q, seen[step][None, :])[0])
+        assert np.asarray(p).reshape(-1)[2] == want, step
