@@ -96,7 +96,7 @@ def write_all_of(fd: int, parts: list) -> None:
     (``os.writev``; each call may write less than it was given); no progress is a full device (``ENOSPC``)."""
     views = [v for v in (memoryview(p).cast("B") for p in parts) if v.nbytes]
     while views:
-        n = os.writev(fd, views[:_IOV_MAX]) if len(views) > 1 else os.write(fd, views[0])
+        n = os.writev(fd, views[:_IOV_MAX])
         if n == 0:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         k = 0

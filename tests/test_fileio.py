@@ -62,12 +62,10 @@ def test_write_all_of_writes_every_part_in_order_however_little_each_call_takes(
         return real_writev(fd_, [bytes(b"".join(bytes(b) for b in buffers)[:take])])
 
     monkeypatch.setattr(os, "writev", little)
-    monkeypatch.setattr(os, "write", lambda fd_, b: little(fd_, [b]))
     fileio.write_all_of(fd, parts)
     os.close(fd)
     assert out.read_bytes() == b"".join(bytes(p) for p in parts)
     monkeypatch.setattr(os, "writev", lambda fd_, buffers: 0)
-    monkeypatch.setattr(os, "write", lambda fd_, b: 0)
     with pytest.raises(OSError) as info:
         fileio.write_all_of(1, [b"abc", b"def"])
     assert info.value.errno == errno.ENOSPC

@@ -562,8 +562,8 @@ def test_rays_and_hits_are_each_step_s_scan(tmp_path, world_of):
 @pytest.mark.parametrize("batch_steps", [37, 250])
 def test_the_robot_on_the_surface_stands_on_the_latest_image_under_it(tmp_path, world_of, batch_steps):
     """/field/surface/robot's height at each step is the surface of the latest field image logged at or before
-    that step, under the robot, however the steps were batched (images and steps come in different hand-overs,
-    and the writer builds a chunk's step columns at once)."""
+    that step, under the robot, however the steps were batched (images and steps come in different hand-overs:
+    an image's row is its batch's)."""
     from bisect import bisect_right
 
     from ebapf_sim.recording.style import FieldGeometry

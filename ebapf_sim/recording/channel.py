@@ -187,7 +187,7 @@ class ProcessChannel(_Channel):
             import fcntl
 
             fcntl.fcntl(self._out, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
-        self._queue: collections.deque[tuple[bytes, list] | None] = collections.deque()
+        self._queue: collections.deque[tuple[bytes, list, int] | None] = collections.deque()  # data, buffers, bytes
         self._cv = threading.Condition()
         self._pending = 0
         self._sender = threading.Thread(target=self._send_loop, name="rrd-writer-feed", daemon=True)
@@ -203,12 +203,12 @@ class ProcessChannel(_Channel):
     def _put(self, method: str, args: tuple) -> None:
         buffers: list[pickle.PickleBuffer] = []
         data = pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
-        message = (data, [b.raw() for b in buffers])
-        size = _size(message)
+        raw = [b.raw() for b in buffers]
+        size = len(data) + sum(b.nbytes for b in raw)
         with self._cv:
             while self._pending > PENDING_MAX and self.replies.ended is None:
                 self._cv.wait()
-            self._queue.append(message)
+            self._queue.append((data, raw, size))
             self._pending += size
             self._cv.notify_all()
 
@@ -221,9 +221,10 @@ class ProcessChannel(_Channel):
                     message = self._queue.popleft()
                 if message is None:
                     break
-                write_frame(self._out, *message)
+                data, raw, size = message
+                write_frame(self._out, data, raw)
                 with self._cv:
-                    self._pending -= _size(message)
+                    self._pending -= size
                     self._cv.notify_all()
         except OSError:  # the writer has gone: the reader says why
             pass
@@ -275,7 +276,7 @@ def read_frame(fd: int) -> tuple[bytearray, list[bytearray]] | None:
     if head is None:
         return None
     n, k = _HEADER.unpack(head)
-    lengths = struct.unpack(f"<{k}Q", _read_inside(fd, 8 * k)) if k else ()
+    lengths = struct.unpack(f"<{k}Q", _read_inside(fd, 8 * k))
     data = _read_inside(fd, n)
     return data, [_read_inside(fd, m) for m in lengths]
 
@@ -288,10 +289,6 @@ def _read_inside(fd: int, n: int) -> bytearray:
     if data is None:
         raise EOFError("the input ended inside a message")
     return data
-
-
-def _size(message: tuple[bytes, list]) -> int:
-    return len(message[0]) + sum(memoryview(b).nbytes for b in message[1])
 
 
 def _read_exactly(fd: int, n: int) -> bytearray | None:
