@@ -43,6 +43,13 @@ class _Joined:
         return self._array
 
 
+def as_arrays(indexes: list, columns: list) -> tuple[list, list]:
+    """The columns of one ``send_columns`` call, each converted to its arrow array now (a component column's list
+    array is built when its piece comes, on the writer's time, not when the chunk is sent at the episode's end)."""
+    return ([_Joined(c.timeline_name(), c.as_arrow_array()) for c in indexes],
+            [_Joined(c.component_descriptor(), c.as_arrow_array()) for c in columns])
+
+
 def joined(pieces: list[tuple[list, list]]) -> tuple[list, list]:
     """The index and component columns of several ``send_columns`` calls of one entity, as those of one call
     (row after row, in order; every piece has the same columns)."""

@@ -347,7 +347,7 @@ class _Root:
         skip = "" if self.surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
         for entity, indexes, columns in batches:
             if entity != skip:
-                self.pending.setdefault((entity, kind), []).append((indexes, columns))
+                self.pending.setdefault((entity, kind), []).append(encode.as_arrays(indexes, columns))
 
     def send(self) -> None:
         """Send what waits, one ``send_columns`` chunk per entity (its pieces' columns joined)."""
