@@ -33,6 +33,11 @@ The figures are the recorded run's after a first one that started the writer pro
 writer process's CPU time per step (its work, beside the episode's). ``--writer inline`` measures the
 recording written in the episode's own process (``EBAPF_RECORD_WRITER=inline``).
 
+Every report carries ``machine``: the 1-minute load average when it started and ``python_loop_ms``, the time of a
+fixed pure-Python loop (200,000 additions, the fastest of 5), which moves with the machine's speed as the step does
+(figures of different days are comparable only through such a figure, or a before/after pair run in turn);
+``record_ratio_range`` is the lowest and highest of the pairs behind ``record_ratio``.
+
 With ``--first-run`` it reports what a new process pays before its first step (``first_run``, s):
 importing numba, importing the package's step modules, the compiled kernels' first call when they
 must be compiled (an empty ``NUMBA_CACHE_DIR``) and when they load from that on-disk cache, each in
@@ -60,6 +65,19 @@ from ebapf_sim.episode import PhaseTimer, run_episode
 from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict
 
 PARTS = ("physics", "sensing", "mapping", "field", "control")
+
+
+def machine_state() -> dict[str, float]:
+    """The machine as the report starts: its 1-minute load average, and the fastest of 5 runs of a fixed
+    pure-Python loop (ms; see the module's doc)."""
+    def loop() -> float:
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(200_000):
+            total += i
+        return (time.perf_counter() - t0) * 1e3
+
+    return {"load_avg_1m": round(os.getloadavg()[0], 2), "python_loop_ms": round(min(loop() for _ in range(5)), 2)}
 
 
 def clutter_world(size: float, n_obstacles: int, seed: int = 11, rays: int = 36) -> WorldSpec:
@@ -262,6 +280,7 @@ def record_cost(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
             extra.append((rec - plain) / max(res.steps, 1) * 1e6)
             sizes.append(path.stat().st_size)
     return {"record_ratio": round(statistics.median(ratios), 3),
+            "record_ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
             "record_us_per_step": round(statistics.median(extra), 1),
             "record_mb": round(statistics.median(sizes) / 1e6, 2),
             "record_first_extra_s": round(first - plain, 3),
@@ -351,17 +370,20 @@ def main() -> None:
         world_report(args)
         return
 
+    machine = machine_state()
     small = clutter_world(20.0, 50, rays=args.rays)
     run_timed(small, 200)  # warm-up (imports, caches)
     if args.record_only:
-        out = {"steps": args.steps, "rays": args.rays, **record_cost(small, args.steps, args.repeats)}
+        out = {"steps": args.steps, "rays": args.rays, **record_cost(small, args.steps, args.repeats),
+               "machine": machine}
         if args.record_parts:
             out["record_parts_us"] = record_parts(small, args.steps, args.repeats)
         print(json.dumps(out) if args.json else
               f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f} "
-              f"(+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB"
+              f"({out['record_ratio_range'][0]:.2f}-{out['record_ratio_range'][1]:.2f}; "
+              f"+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB"
               + (", per step: " + ", ".join(f"{k} {v:.1f}" for k, v in out["record_parts_us"].items())
-                 if args.record_parts else ""))
+                 if args.record_parts else "") + "\n" + _machine_line(machine))
         return
     big = clutter_world(100.0, 1250, rays=args.rays)
     small_runs = [run_timed(small, args.steps) for _ in range(args.repeats)]
@@ -384,6 +406,7 @@ def main() -> None:
                         "episode_steps": small_runs[0][2].steps},
         "big_world": {"obstacles": len(big.obstacles), "edges": int(big.edges().shape[0]), "cells": 1000 * 1000,
                       "episode_steps": big_runs[0][2].steps},
+        "machine": machine,
     }
     if args.record:
         out.update(record_cost(small, args.steps, args.repeats))
@@ -409,6 +432,12 @@ def main() -> None:
         print(f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f}, file {out['record_mb']:.1f} MB")
     if args.first_run:
         print("first run (s): " + ", ".join(f"{k} {v:.3f}" for k, v in out["first_run"].items()))
+    print(_machine_line(machine))
+
+
+def _machine_line(machine: dict[str, float]) -> str:
+    return (f"machine: load average {machine['load_avg_1m']:.2f} at the start, "
+            f"a fixed Python loop {machine['python_loop_ms']:.1f} ms")
 
 
 def world_report(args: argparse.Namespace) -> None:
@@ -416,9 +445,10 @@ def world_report(args: argparse.Namespace) -> None:
         world = load_world(args.world)
     except WorldError as exc:
         raise SystemExit(str(exc)) from None
+    machine = machine_state()
     run_timed(world, 100)  # warm-up
     out: dict[str, object] = {"world": world.name, "edges": int(world.edges().shape[0]), "steps": args.steps,
-                              "size_m": [world.width, world.height]}
+                              "size_m": [world.width, world.height], "machine": machine}
     for name in [c for c in args.controllers.split(",") if c]:
         stats = step_stats(world, args.steps, name)
         stats["parts_us"] = {k: round(v, 1) for k, v in breakdown(world, args.steps, name).items()}
@@ -432,6 +462,7 @@ def world_report(args: argparse.Namespace) -> None:
         parts = "  ".join(f"{k} {v:.0f}" for k, v in st["parts_us"].items())
         print(f"  {name:12s} mean {st['mean_us']:7.1f}  median {st['median_us']:7.1f}  p99 {st['p99_us']:8.1f}  "
               f"max {st['max_us']:8.0f} us   ({parts})")
+    print(_machine_line(machine))
 
 
 if __name__ == "__main__":
