@@ -429,7 +429,9 @@ def main() -> None:
         print(f"    {k:8s} {out['big_parts_us'][k]:7.1f} us")
     print(f"  whole field image once: {out['big_full_field_us']:.0f} us")
     if args.record:
-        print(f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f}, file {out['record_mb']:.1f} MB")
+        lo, hi = out["record_ratio_range"]
+        print(f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f} ({lo:.2f}-{hi:.2f}), "
+              f"file {out['record_mb']:.1f} MB")
     if args.first_run:
         print("first run (s): " + ", ".join(f"{k} {v:.3f}" for k, v in out["first_run"].items()))
     print(_machine_line(machine))

@@ -25,8 +25,8 @@ Batch = tuple[str, list[rr.TimeColumn], list[rr.ComponentColumn]]
 
 
 class _Joined:
-    """An index or component column made of several pieces' arrow arrays joined (what ``send_columns`` asks of
-    a column: its name or descriptor, and its arrow array)."""
+    """An index or component column as a ready arrow array: one piece's (:func:`as_arrays`) or several pieces'
+    joined (:func:`joined`); what ``send_columns`` asks of a column: its name or descriptor, and its arrow array."""
 
     __slots__ = ("_array", "_name")
 
