@@ -127,6 +127,12 @@ def test_direct_columns_equal_the_archetypes_own():
     beams = np.stack([np.broadcast_to(origins[:, None], ends.shape), ends], axis=2).reshape(-1, 2, 2)
     [want] = rr.LineStrips2D.columns(strips=beams).partition([4, 4, 4])
     same(col.rays2d(rr.LineStrips2D.descriptor_strips(), origins, ends), want)
+    steps, times = np.array([0, 1, 5, 9]), np.array([0.0, 0.05, 0.25, 0.4500000001])
+    got = col.time_columns(steps, times)
+    want = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+    for g, w in zip(got, want, strict=True):
+        assert g.timeline_name() == w.timeline_name()
+        assert g.as_arrow_array().type == w.as_arrow_array().type and g.as_arrow_array().equals(w.as_arrow_array())
 
 
 def test_polylines_equal_the_archetypes_strips():

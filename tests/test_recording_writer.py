@@ -251,3 +251,39 @@ def test_messages_arrays_travel_out_of_band_and_arrive_equal():
         want = message[1][2][key]
         assert got[key].dtype == want.dtype and np.array_equal(got[key], want)
         assert got[key].flags.writeable and got[key].ctypes.data % 8 == 0  # (arrow takes aligned memory only)
+
+
+def test_a_chunk_joins_its_hand_overs_in_order_with_the_images_rows_counted_from_the_chunks_first():
+    from ebapf_sim.recording.buffer import Batch, Frames, Steps
+    from ebapf_sim.recording.encode import Held
+
+    def steps(n, first, final=False, prev=None):
+        rows = np.zeros((n, 16))
+        rows[:, 0] = np.arange(first, first + n)
+        m = n - final
+        cells = first % 7  # added at the batch's first row
+        return Steps(rows, np.zeros((m, 3, 2), np.float32), np.ones((m, 3), bool), np.full((cells, 2), float(first)),
+                     np.eye(1, n, 0, np.int64)[0] * cells, final, prev)
+
+    def frames(step_list, rows, key=((4, 4), 0.0, 0.0, 0.1)):
+        k = len(step_list)
+        return Frames(key, 9.0, np.array(step_list), [s * 0.05 for s in step_list], np.array(rows),
+                      [np.full((4, 4), float(s)) for s in step_list], [np.zeros(2)] * k, [np.ones(2)] * k)
+
+    held = Held()
+    held.add(Batch(frames=[frames([0, 3], [0, 3])], steps=steps(5, 0, prev=np.array([1.0, 2.0])),
+                   events=[(2, 0.1, "a", "contact")]), 0)
+    held.add(Batch(frames=[frames([6], [1])]), 5)  # images handed over before their steps (FRAMES_MAX)
+    held.add(Batch(steps=steps(4, 5, final=True), events=[(8, 0.4, "b", "goal_reached")]), 5)
+    held.add(Batch(frames=[frames([9], [0], key=((8, 8), 0.0, 0.0, 0.05))]), 9)
+    [g1, g2] = held.frame_groups()  # a new image shape starts a new group
+    assert g1.steps.tolist() == [0, 3, 6] and g1.rows.tolist() == [0, 3, 6]
+    assert g1.times == [0 * 0.05, 3 * 0.05, 6 * 0.05]
+    assert [float(u[0, 0]) for u in g1.u] == [0.0, 3.0, 6.0] and g2.rows.tolist() == [9] and g2.key[0] == (8, 8)
+    s = held.steps()
+    assert s.rows[:, 0].tolist() == list(range(9)) and s.ends.shape == (8, 3, 2) and s.hit.shape == (8, 3)
+    assert s.final_pose and s.prev.tolist() == [1.0, 2.0]
+    assert s.occ.shape == (5, 2) and s.occ_len.tolist() == [0] * 5 + [5, 0, 0, 0] and s.occ[0, 0] == 5.0
+    assert [e[2] for e in held.events] == ["a", "b"]
+    with pytest.raises(ValueError, match="final pose"):
+        held.add(Batch(steps=steps(2, 9)), 9)

@@ -183,9 +183,9 @@ def metrics_of(rows: np.ndarray) -> np.ndarray:
     """A batch's metrics ``(n, len(METRICS))`` as the writer logs them, from its rows: each row's velocity -> its
     speed, ``f_total`` -> ``|F|`` (``math.hypot``, as each step's own would have been)."""
     out = rows[:, _METRICS:_NCOL].copy()
-    hyp = math.hypot
-    out[:, _SPEED - _METRICS] = [hyp(vx, vy) for vx, vy in rows[:, _SPEED:_FORCE + 1].tolist()]
-    out[:, _FORCE - _METRICS] = [hyp(fx, fy) for fx, fy in rows[:, _FORCES.stop - 2:_FORCES.stop].tolist()]
+    fx, fy = _FORCES.stop - 2, _FORCES.stop - 1
+    out[:, _SPEED - _METRICS] = list(map(math.hypot, rows[:, _SPEED].tolist(), rows[:, _FORCE].tolist()))
+    out[:, _FORCE - _METRICS] = list(map(math.hypot, rows[:, fx].tolist(), rows[:, fy].tolist()))
     return out
 
 

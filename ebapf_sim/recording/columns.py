@@ -15,11 +15,14 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "pairs", "polylines2d", "rays2d", "scalars", "segments2d", "time_columns", "triples", "units"]
+__all__ = ["ArrowBatch", "Column", "pairs", "polylines2d", "rays2d", "scalars", "segments2d", "time_columns", "triples",
+           "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
 _STRIP = rr.components.LineStrip2DBatch([]).as_arrow_array().type
+_ARROW = {np.dtype(t): pa.from_numpy_dtype(np.dtype(t)) for t in (np.float32, np.float64, np.int32, np.int64)}
+_DURATION = pa.duration("ns")
 
 
 class ArrowBatch:
@@ -34,6 +37,26 @@ class ArrowBatch:
         return self._array
 
 
+class Column:
+    """A ``send_columns`` index or component column, its arrow array built: what ``send_columns`` asks of a
+    column is its timeline name (an index) or descriptor (a component) and its arrow array; building rerun's own
+    ``TimeColumn`` and ``ComponentColumn`` only to ask them costs 10-25 us each, a few hundred a chunk."""
+
+    __slots__ = ("_array", "_name")
+
+    def __init__(self, name: Any, array: pa.Array):
+        self._name, self._array = name, array
+
+    def timeline_name(self) -> Any:
+        return self._name
+
+    def component_descriptor(self) -> Any:
+        return self._name
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
 def owned(values: np.ndarray, dtype: Any) -> pa.Array:
     """``values`` (flattened, as ``dtype``) copied into memory of arrow's own: an array whose release does not
     take the GIL (rerun releases the arrays it was given on its own threads; one backed by numpy memory must
@@ -42,7 +65,7 @@ def owned(values: np.ndarray, dtype: Any) -> pa.Array:
     dt = np.dtype(dtype)
     buf = pa.allocate_buffer(flat.size * dt.itemsize)
     np.frombuffer(buf, dtype=dt)[:] = flat
-    return pa.Array.from_buffers(pa.from_numpy_dtype(dt), flat.size, [None, buf])
+    return pa.Array.from_buffers(_ARROW[dt], flat.size, [None, buf])
 
 
 def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Array:
@@ -50,9 +73,10 @@ def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Arr
     return pa.FixedSizeListArray.from_arrays(owned(values, np.float32), type=typ)
 
 
-def _column(descriptor: Any, array: pa.Array, lengths: np.ndarray | None) -> rr.ComponentColumn:
-    """One component column: ``array``'s instances split into rows of ``lengths`` (``None``: one per row)."""
-    return rr.ComponentColumn(descriptor, ArrowBatch(array), offsets=offsets_of(len(array), lengths))
+def _column(descriptor: Any, array: pa.Array, lengths: np.ndarray | None) -> Column:
+    """One component column: ``array``'s instances split into rows of ``lengths`` (``None``: one per row), as
+    rerun's ``ComponentColumn`` gives it to ``send_columns`` (a list array with the default field)."""
+    return Column(descriptor, pa.ListArray.from_arrays(offsets_of(len(array), lengths), array))
 
 
 def offsets_of(n: int, lengths: np.ndarray | None) -> pa.Array:
@@ -65,32 +89,30 @@ def offsets_of(n: int, lengths: np.ndarray | None) -> pa.Array:
     return owned(offsets, np.int32)
 
 
-def time_columns(steps: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:
-    """The ``step`` and ``sim_time`` index columns (``times`` in seconds), in arrow's own memory (see :func:`owned`)."""
-    step, sim = rr.TimeColumn("step", sequence=[]), rr.TimeColumn("sim_time", duration=np.zeros(0))
-    step.times = owned(steps, np.int64)
-    sim.times = owned((np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64), np.int64).view(
-        pa.duration("ns"))
-    return [step, sim]
+def time_columns(steps: np.ndarray, times: np.ndarray) -> list[Column]:
+    """The ``step`` and ``sim_time`` index columns (``times`` in seconds), in arrow's own memory (see :func:`owned`):
+    the arrays ``rr.TimeColumn("step", sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=times)`` give."""
+    ns = (np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64)
+    return [Column("step", owned(steps, np.int64)), Column("sim_time", owned(ns, np.int64).view(_DURATION))]
 
 
-def pairs(descriptor: Any, xy: np.ndarray, lengths: np.ndarray | None = None) -> rr.ComponentColumn:
+def pairs(descriptor: Any, xy: np.ndarray, lengths: np.ndarray | None = None) -> Column:
     """2D positions or vectors ``(n, 2)`` (``Points2D:positions``, ``Arrows2D:vectors``, ...), split into rows
     of ``lengths`` (``None``: one per row)."""
     return _column(descriptor, _fixed(xy, _PAIR), lengths)
 
 
-def triples(descriptor: Any, xyz: np.ndarray) -> rr.ComponentColumn:
+def triples(descriptor: Any, xyz: np.ndarray) -> Column:
     """3D positions ``(n, 3)``, one per row (``Points3D:positions``)."""
     return _column(descriptor, _fixed(xyz, _TRIPLE), None)
 
 
-def scalars(descriptor: Any, values: np.ndarray) -> rr.ComponentColumn:
+def scalars(descriptor: Any, values: np.ndarray) -> Column:
     """One float64 scalar per row (``Scalars:scalars``)."""
     return _column(descriptor, owned(values, np.float64), None)  # a copy
 
 
-def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> rr.ComponentColumn:
+def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> Column:
     """Two-point line strips ``a[i] -> b[i]``, one per row (``LineStrips2D:strips``)."""
     pts = np.empty((a.shape[0], 2, 2), np.float32)
     pts[:, 0], pts[:, 1] = a, b
@@ -104,7 +126,7 @@ def units(points: np.ndarray) -> np.ndarray:
     return points.view(np.uint64)[..., 0]
 
 
-def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> rr.ComponentColumn:
+def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> Column:
     """Row ``i`` holds the two-point strips ``origins[i] -> ends[i, k]`` (``(n, 2)``, and ``(n, rays, 2)``
     float32): each step's beams (``LineStrips2D:strips``)."""
     n, rays = ends.shape[:2]
@@ -112,8 +134,7 @@ def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> rr.Compone
     pts[:, :, 0] = units(np.ascontiguousarray(origins, dtype=np.float32))[:, None]
     pts[:, :, 1] = units(np.ascontiguousarray(ends, dtype=np.float32))
     offsets = owned(np.arange(0, n * rays + 1, rays), np.int32)
-    return rr.ComponentColumn(descriptor, ArrowBatch(_strips(pts.view(np.float32).reshape(-1, 2, 2))),
-                              offsets=offsets)
+    return Column(descriptor, pa.ListArray.from_arrays(offsets, _strips(pts.view(np.float32).reshape(-1, 2, 2))))
 
 
 def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedComponentBatch:

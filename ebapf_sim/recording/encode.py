@@ -17,6 +17,7 @@ import rerun as rr
 
 from ebapf_sim.recording import columns as col
 from ebapf_sim.recording.buffer import _FORCES, _POS, _STEP, _TIME, Frames, Steps, metrics_of
+from ebapf_sim.recording.buffer import Batch as HandOver
 from ebapf_sim.recording.style import FORCES, METRICS, FieldGeometry, entity_path, force_arrows
 from ebapf_sim.recording.template import Template
 
@@ -24,41 +25,64 @@ Batch = tuple[str, list[rr.TimeColumn], list[rr.ComponentColumn]]
 """``(entity, index columns, component columns)``: the arguments of one ``send_columns`` call."""
 
 
-class _Joined:
-    """An index or component column as a ready arrow array: one piece's (:func:`as_arrays`) or several pieces'
-    joined (:func:`joined`); what ``send_columns`` asks of a column: its name or descriptor, and its arrow array."""
-
-    __slots__ = ("_array", "_name")
-
-    def __init__(self, name: Any, array: Any):
-        self._name, self._array = name, array
-
-    def timeline_name(self) -> Any:
-        return self._name
-
-    def component_descriptor(self) -> Any:
-        return self._name
-
-    def as_arrow_array(self) -> Any:
-        return self._array
-
-
-def as_arrays(indexes: list, columns: list) -> tuple[list, list]:
-    """The columns of one ``send_columns`` call, each converted to its arrow array now (a component column's list
-    array is built when its piece comes, on the writer's time, not when the chunk is sent at the episode's end)."""
-    return ([_Joined(c.timeline_name(), c.as_arrow_array()) for c in indexes],
-            [_Joined(c.component_descriptor(), c.as_arrow_array()) for c in columns])
-
-
 def joined(pieces: list[tuple[list, list]]) -> tuple[list, list]:
     """The index and component columns of several ``send_columns`` calls of one entity, as those of one call
     (row after row, in order; every piece has the same columns)."""
     first_idx, first_cols = pieces[0]
-    indexes = [_Joined(c.timeline_name(), pa.concat_arrays([p[0][i].as_arrow_array() for p in pieces]))
+    indexes = [col.Column(c.timeline_name(), pa.concat_arrays([p[0][i].as_arrow_array() for p in pieces]))
                for i, c in enumerate(first_idx)]
-    columns = [_Joined(c.component_descriptor(), pa.concat_arrays([p[1][i].as_arrow_array() for p in pieces]))
+    columns = [col.Column(c.component_descriptor(), pa.concat_arrays([p[1][i].as_arrow_array() for p in pieces]))
                for i, c in enumerate(first_cols)]
     return indexes, columns
+
+
+class Held:
+    """What the hand-overs of a chunk's steps brought, kept as it came until the chunk's columns are built (see
+    :class:`~ebapf_sim.recording.buffer.Batch`): the image groups, each with the chunk's row its rows count from,
+    the step batches, the events, the sources' rows and clears, and the movers' positions."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[Frames, int]] = []
+        self.step_parts: list[Steps] = []
+        self.events: list[tuple] = []
+        self.sources: list[tuple] = []
+        self.source_clears: list[tuple] = []
+        self.movers: list[tuple] = []
+
+    def add(self, b: HandOver, row: int) -> None:
+        """A hand-over whose first step (if it has steps) is the chunk's row ``row``: the steps waiting before
+        it. Its images' rows count from there too (an image comes before the row it was logged before)."""
+        self.frames += [(f, row) for f in b.frames]
+        if b.steps is not None:
+            if self.step_parts and self.step_parts[-1].final_pose:
+                raise ValueError("steps handed over after an episode's final pose")
+            self.step_parts.append(b.steps)
+        self.events += b.events
+        self.sources += b.sources
+        self.source_clears += b.source_clears
+        self.movers += b.movers
+
+    def frame_groups(self) -> list[Frames]:
+        """The images, each run of one shape and colour range as one group, their rows the chunk's."""
+        runs: list[list[tuple[Frames, int]]] = []
+        for f, row in self.frames:
+            if runs and (runs[-1][0][0].key, runs[-1][0][0].u_max) == (f.key, f.u_max):
+                runs[-1].append((f, row))
+            else:
+                runs.append([(f, row)])
+        return [Frames(run[0][0].key, run[0][0].u_max, np.concatenate([f.steps for f, _ in run]),
+                       [t for f, _ in run for t in f.times], np.concatenate([f.rows + row for f, row in run]),
+                       [u for f, _ in run for u in f.u], [a for f, _ in run for a in f.ax],
+                       [a for f, _ in run for a in f.ay]) for run in runs]
+
+    def steps(self) -> Steps | None:
+        """The step batches as one (``None`` if there are none): their rows in order."""
+        parts = self.step_parts
+        if len(parts) <= 1:
+            return parts[0] if parts else None
+        return Steps(np.concatenate([p.rows for p in parts]), np.concatenate([p.ends for p in parts]),
+                     np.concatenate([p.hit for p in parts]), np.concatenate([p.occ for p in parts]),
+                     np.concatenate([p.occ_len for p in parts]), parts[-1].final_pose, parts[0].prev)
 
 
 def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:

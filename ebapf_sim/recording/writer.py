@@ -240,7 +240,7 @@ class _Root:
         self.lw = 0.02
         self.templates: encode.FrameTemplates | None = None
         self.surfaces = encode.Surfaces()
-        self.pending: dict[tuple[str, str], list[tuple[list, list]]] = {}  # (entity, kind) -> columns waiting
+        self.held = encode.Held()  # what the hand-overs of the steps waiting brought, as it came
         self.waiting = 0  # steps waiting
 
     def _p(self, key: str) -> str:
@@ -315,43 +315,50 @@ class _Root:
 
     # -- batches ----------------------------------------------------------------------------------
     def batch(self, b: Batch) -> None:
-        """Take a hand-over: its columns are built now and wait, with those of the hand-overs before, until
-        :data:`CHUNK_STEPS` steps are waiting (then :meth:`send` sends one chunk per entity); the controller
-        drawings are logged now. The images come first: they give the rows their surfaces."""
-        root, surfaces = self.root, self.surfaces
-        for frames in b.frames:
-            self._keep(encode.frame_batches(frames, self._templates(frames), root, surfaces, self.surface))
+        """Take a hand-over: it waits as it came, with those before, until :data:`CHUNK_STEPS` steps are waiting
+        (then :meth:`send` builds the columns of them all and sends one chunk per entity); the controller drawings
+        are logged now. A chunk's columns are built once, not once per hand-over: most of the cost of building
+        columns is per column, not per row (a 1,000-step chunk costs about 2 x a 250-step batch)."""
+        self.held.add(b, self.waiting)
         for step, time_s, kind, name, value in b.viz:
             self._log_viz(step, time_s, kind, name, value)
         if b.steps is not None:
-            self._keep(encode.step_batches(b.steps, root, surfaces))
-            surfaces.next_batch()
             self.waiting += b.steps.rows.shape[0]
-        events = [(step, t, {"text": text, "level": _EVENT_LEVELS.get(kind, rr.TextLogLevel.INFO), "kind": kind})
-                  for step, t, text, kind in b.events]
-        self._keep(encode.row_batch(self._p("events"), _T_EVENT, events, extra="kind"))
-        self._keep(encode.row_batch(self._p("sources"), _T_SOURCES,
-                                    [(step, t, {"positions": f["positions"], "labels": f["labels"]})
-                                     for step, t, f in b.sources]))
-        self._keep(encode.row_batch(self._p("source_radius"), _T_SOURCE_RADII,
-                                    [(step, t, {"centers": f["centers"], "half_sizes": f["half_sizes"]})
-                                     for step, t, f in b.sources]))
-        self._keep(encode.row_batch(self._p("sources"), _T_CLEAR, [(step, t, {}) for step, t in b.source_clears]),
-                   kind="clear")
-        if b.movers:
-            self._keep(self._mover_batches(b.movers))
         if self.waiting >= CHUNK_STEPS:
             self.send()
 
-    def _keep(self, batches: Any, kind: str = "") -> None:
-        skip = "" if self.surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
-        for entity, indexes, columns in batches:
-            if entity != skip:
-                self.pending.setdefault((entity, kind), []).append(encode.as_arrays(indexes, columns))
-
     def send(self) -> None:
-        """Send what waits, one ``send_columns`` chunk per entity (its pieces' columns joined)."""
-        pending, self.pending, self.waiting = self.pending, {}, 0
+        """Build the columns of what waits and send them, one ``send_columns`` chunk per entity (two for the
+        sources: their rows and their clears). The images come first: they give the rows their surfaces."""
+        held, self.held, self.waiting = self.held, encode.Held(), 0
+        root, surfaces = self.root, self.surfaces
+        skip = "" if self.surface else entity_path("surface_robot", root)  # a fleet's robots: no surface
+        pending: dict[tuple[str, str], list[tuple[list, list]]] = {}  # (entity, kind) -> its columns, in order
+
+        def keep(batches: Any, kind: str = "") -> None:
+            for entity, indexes, columns in batches:
+                if entity != skip:
+                    pending.setdefault((entity, kind), []).append((indexes, columns))
+
+        for frames in held.frame_groups():
+            keep(encode.frame_batches(frames, self._templates(frames), root, surfaces, self.surface))
+        steps = held.steps()
+        if steps is not None:
+            keep(encode.step_batches(steps, root, surfaces))
+            surfaces.next_batch()
+        events = [(step, t, {"text": text, "level": _EVENT_LEVELS.get(kind, rr.TextLogLevel.INFO), "kind": kind})
+                  for step, t, text, kind in held.events]
+        keep(encode.row_batch(self._p("events"), _T_EVENT, events, extra="kind"))
+        keep(encode.row_batch(self._p("sources"), _T_SOURCES, [(step, t, {"positions": f["positions"],
+                                                                          "labels": f["labels"]})
+                                                              for step, t, f in held.sources]))
+        keep(encode.row_batch(self._p("source_radius"), _T_SOURCE_RADII,
+                              [(step, t, {"centers": f["centers"], "half_sizes": f["half_sizes"]})
+                               for step, t, f in held.sources]))
+        keep(encode.row_batch(self._p("sources"), _T_CLEAR, [(step, t, {}) for step, t in held.source_clears]),
+             kind="clear")
+        if held.movers:
+            keep(self._mover_batches(held.movers))
         for (entity, _), pieces in pending.items():
             indexes, columns = pieces[0] if len(pieces) == 1 else encode.joined(pieces)
             self.s.send_columns(entity, indexes, columns)
