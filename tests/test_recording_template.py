@@ -96,6 +96,7 @@ def test_template_columns_hold_on_each_row_what_batches_logs_for_it():
 def test_direct_columns_equal_the_archetypes_own():
     """recording.columns builds the same arrow arrays, of the same types, as rerun's Archetype.columns."""
     from ebapf_sim.recording import columns as col
+    from ebapf_sim.recording.style import VIRIDIS_RGBA32
 
     rng = np.random.default_rng(4)
     xy, xyz, v = rng.normal(size=(7, 2)), rng.normal(size=(5, 3)), rng.normal(size=6)
@@ -127,6 +128,11 @@ def test_direct_columns_equal_the_archetypes_own():
     beams = np.stack([np.broadcast_to(origins[:, None], ends.shape), ends], axis=2).reshape(-1, 2, 2)
     [want] = rr.LineStrips2D.columns(strips=beams).partition([4, 4, 4])
     same(col.rays2d(rr.LineStrips2D.descriptor_strips(), origins, ends), want)
+    rgba = VIRIDIS_RGBA32[[0, 40, 255]]
+    for got, want in ((col.pair_values(xy), rr.components.Vector2DBatch(xy)),
+                      (col.triple_values(xyz), rr.components.Position3DBatch(xyz)),
+                      (col.colours(rgba), rr.components.ColorBatch(rgba))):
+        assert got.type == want.as_arrow_array().type and got.equals(want.as_arrow_array())
     steps, times = np.array([0, 1, 5, 9]), np.array([0.0, 0.05, 0.25, 0.4500000001])
     got = col.time_columns(steps, times)
     want = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]

@@ -15,13 +15,14 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "Column", "pairs", "polylines2d", "rays2d", "scalars", "segments2d", "time_columns", "triples",
-           "units"]
+__all__ = ["ArrowBatch", "Column", "colours", "pair_values", "pairs", "polylines2d", "rays2d", "scalars", "segments2d",
+           "time_columns", "triple_values", "triples", "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
 _STRIP = rr.components.LineStrip2DBatch([]).as_arrow_array().type
-_ARROW = {np.dtype(t): pa.from_numpy_dtype(np.dtype(t)) for t in (np.float32, np.float64, np.int32, np.int64)}
+_ARROW = {np.dtype(t): pa.from_numpy_dtype(np.dtype(t))
+          for t in (np.float32, np.float64, np.int32, np.int64, np.uint32)}
 _DURATION = pa.duration("ns")
 
 
@@ -71,6 +72,21 @@ def owned(values: np.ndarray, dtype: Any) -> pa.Array:
 def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Array:
     """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32), a copy of ``values``."""
     return pa.FixedSizeListArray.from_arrays(owned(values, np.float32), type=typ)
+
+
+def pair_values(xy: np.ndarray) -> pa.Array:
+    """``(n, 2)`` values as the instances of a 2D position or vector component (``Position2DBatch(xy)``'s array)."""
+    return _fixed(xy, _PAIR)
+
+
+def triple_values(xyz: np.ndarray) -> pa.Array:
+    """``(n, 3)`` values as the instances of a 3D position component (``Position3DBatch(xyz)``'s array)."""
+    return _fixed(xyz, _TRIPLE)
+
+
+def colours(rgba: np.ndarray) -> pa.Array:
+    """Packed ``0xRRGGBBAA`` colours (uint32) as the instances of a colour component (``ColorBatch(rgba)``'s)."""
+    return owned(rgba, np.uint32)
 
 
 def _column(descriptor: Any, array: pa.Array, lengths: np.ndarray | None) -> Column:

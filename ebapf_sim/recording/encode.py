@@ -191,7 +191,9 @@ def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfac
     the same values, element by element, as one image at a time)."""
     g, k = t.geometry, len(frames.steps)
     u = np.stack(frames.u)
-    q = np.rint(np.clip(u, 0.0, t.u_max) * (255.0 / t.u_max)).astype(np.uint8)  # pixel v: v * u_max / 255 J
+    np.clip(u, 0.0, t.u_max, out=u)  # (in place: a fresh stack)
+    u *= 255.0 / t.u_max
+    q = np.rint(u, out=u).astype(np.uint8)  # pixel v: v * u_max / 255 J
     if surfaces is not None:
         for row, qi in zip(frames.rows, q, strict=True):
             surfaces.add(int(row), g, qi)
@@ -200,13 +202,13 @@ def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfac
              rr.TimeColumn("sim_time", duration=nanoseconds(frames.times))]
     out = [(entity_path("potential", root), index, t.potential.columns(k, buffer=[qi.tobytes() for qi in q])),
            (entity_path("gradient", root), index,
-            t.gradient.columns(k, vectors=(vectors.reshape(-1, 2), np.full(k, vectors.shape[1]))))]
+            t.gradient.columns(k, vectors=(col.pair_values(vectors.reshape(-1, 2)), np.full(k, vectors.shape[1]))))]
     if with_surface:
         vertices = g.surface_vertices(q)
         lengths = np.full(k, vertices.shape[1])
         out.append((entity_path("surface", root), index,
-                    t.surface.columns(k, vertex_positions=(vertices.reshape(-1, 3), lengths),
-                                      vertex_colors=(g.surface_colours(q), lengths))))
+                    t.surface.columns(k, vertex_positions=(col.triple_values(vertices.reshape(-1, 3)), lengths),
+                                      vertex_colors=(col.colours(g.surface_colours(q)), lengths))))
     return out
 
 

@@ -55,7 +55,8 @@ class Template:
 
         Each of ``fields`` (archetype field name -> the values of all rows, one instance per row, or
         ``(values, lengths)`` with the instances of row ``i`` the next ``lengths[i]`` values) is converted
-        once by its batch class; every other component is the template's own, repeated on every row.
+        once by its batch class, unless it is an arrow array already (the array that class gives: see
+        :mod:`~ebapf_sim.recording.columns`); every other component is the template's own, repeated on every row.
         """
         out = []
         for b in self._batches:
@@ -64,7 +65,8 @@ class Template:
             if name in fields:
                 value = fields[name]
                 values, lengths = value if isinstance(value, tuple) else (value, None)
-                out.append(rr.ComponentColumn(descr, self._slot[name][1](values), lengths=lengths))
+                batch = ArrowBatch(values) if isinstance(values, pa.Array) else self._slot[name][1](values)
+                out.append(rr.ComponentColumn(descr, batch, lengths=lengths))
             else:
                 out.append(_repeated(descr, b.as_arrow_array(), rows))
         return out
