@@ -17,6 +17,7 @@ with an error takes no more data; closing it removes its file.
 from __future__ import annotations
 
 import contextlib
+import functools
 import traceback
 from collections import OrderedDict
 from collections.abc import Callable
@@ -89,6 +90,14 @@ def new_stream(recording_id: str) -> rr.RecordingStream:
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=config)
     stream.set_log_time_enabled(False)
     return stream
+
+
+@functools.lru_cache(maxsize=256)
+def styled(archetype: type, **fields: Any) -> tuple:
+    """``archetype.from_fields(**fields)``'s component batches, converted once per process for each set of values
+    (hashable: tuples where rerun takes lists). The per-step entities' static styles are the same from one episode
+    to the next, and building an archetype costs 0.1-0.2 ms (a recording logs twenty of them)."""
+    return tuple(archetype.from_fields(**fields).as_component_batches())
 
 
 def properties(values: dict[str, Any]) -> rr.AnyValues:
@@ -292,26 +301,25 @@ class _Root:
         s.log(p("goal"), rr.Points2D([goal], radii=0.5 * r, colors=[C_GOAL], labels=[f"{label}goal"], draw_order=11),
               rr.Ellipses2D(centers=[goal], half_sizes=[[tol, tol]], line_radii=lw, colors=[C_GOAL], draw_order=11),
               static=True)
-        s.log(p("robot"), rr.Points2D.from_fields(radii=r, colors=[color], draw_order=30), static=True)
-        s.log(p("path"), rr.LineStrips2D.from_fields(radii=lw, colors=[color[:3] + (200,)], draw_order=20),
-              static=True)
-        s.log(p("scan"), rr.LineStrips2D.from_fields(radii=lw / 4, colors=[C_RAY], draw_order=15), static=True)
-        s.log(p("hits"), rr.Points2D.from_fields(radii=1.5 * lw, colors=[C_HIT], draw_order=16), static=True)
+        s.log(p("robot"), styled(rr.Points2D, radii=r, colors=(color,), draw_order=30), static=True)
+        s.log(p("path"), styled(rr.LineStrips2D, radii=lw, colors=(color[:3] + (200,),), draw_order=20), static=True)
+        s.log(p("scan"), styled(rr.LineStrips2D, radii=lw / 4, colors=(C_RAY,), draw_order=15), static=True)
+        s.log(p("hits"), styled(rr.Points2D, radii=1.5 * lw, colors=(C_HIT,), draw_order=16), static=True)
         cell = meta["cell"]
         # known cells: at least 1.5 line widths, so that walls read on a big map too
-        s.log(p("occupancy"), rr.Points2D.from_fields(radii=max(0.5 * cell, 1.5 * lw), colors=[C_OCCUPIED],
-                                                      draw_order=-10), static=True)
+        s.log(p("occupancy"), styled(rr.Points2D, radii=max(0.5 * cell, 1.5 * lw), colors=(C_OCCUPIED,),
+                                     draw_order=-10), static=True)
         for key in FORCES:
-            s.log(p(key), rr.Arrows2D.from_fields(radii=lw, colors=[C_FORCE[key]], draw_order=40), static=True)
+            s.log(p(key), styled(rr.Arrows2D, radii=lw, colors=(C_FORCE[key],), draw_order=40), static=True)
         label = f"{self.root}: " if self.root else ""
         for name in METRICS:
             colour = color if self.root else C_METRIC[name]  # shared files: one colour per run
-            s.log(p(name), rr.SeriesLines(names=label + METRIC_LABELS[name], colors=[colour], widths=1.5),
+            s.log(p(name), styled(rr.SeriesLines, names=label + METRIC_LABELS[name], colors=(colour,), widths=1.5),
                   static=True)
-        s.log(p("gradient"), rr.Arrows2D.from_fields(radii=0.75 * lw, colors=[C_GRADIENT], draw_order=5), static=True)
+        s.log(p("gradient"), styled(rr.Arrows2D, radii=0.75 * lw, colors=(C_GRADIENT,), draw_order=5), static=True)
         if not self.member:
             s.log(p("surface"), rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-            s.log(p("surface_robot"), rr.Points3D.from_fields(radii=r, colors=[color]), static=True)
+            s.log(p("surface_robot"), styled(rr.Points3D, radii=r, colors=(color,)), static=True)
 
     # -- batches ----------------------------------------------------------------------------------
     def batch(self, b: Batch) -> None:
