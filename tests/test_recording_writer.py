@@ -253,37 +253,41 @@ def test_messages_arrays_travel_out_of_band_and_arrive_equal():
         assert got[key].flags.writeable and got[key].ctypes.data % 8 == 0  # (arrow takes aligned memory only)
 
 
-def test_a_chunk_joins_its_hand_overs_in_order_with_the_images_rows_counted_from_the_chunks_first():
-    from ebapf_sim.recording.buffer import Batch, Frames, Steps
-    from ebapf_sim.recording.encode import Held
+def test_a_chunk_filled_batch_by_batch_holds_the_columns_of_its_steps_sent_at_once():
+    """The writer works each hand-over's steps out when it comes (StepColumns.add): the chunk it sends holds exactly
+    the columns of the same steps added as one batch, final pose included; no steps may follow a final pose."""
+    from ebapf_sim.recording.buffer import Steps
+    from ebapf_sim.recording.encode import StepColumns, Surfaces
 
-    def steps(n, first, final=False, prev=None):
-        rows = np.zeros((n, 16))
-        rows[:, 0] = np.arange(first, first + n)
+    rng = np.random.default_rng(3)
+    rays = 5
+
+    def steps(n, first, prev, final=False):
+        rows = rng.normal(size=(n, 16))
+        rows[:, 0], rows[:, 1] = np.arange(first, first + n), np.arange(first, first + n) * 0.05
+        if final:
+            rows[-1, 4:] = np.nan
+            rows[-1, 12] = 1.5
         m = n - final
-        cells = first % 7  # added at the batch's first row
-        return Steps(rows, np.zeros((m, 3, 2), np.float32), np.ones((m, 3), bool), np.full((cells, 2), float(first)),
-                     np.eye(1, n, 0, np.int64)[0] * cells, final, prev)
+        occ_len = rng.integers(0, 3, n)
+        return Steps(rows, rng.normal(size=(m, rays, 2)).astype(np.float32), rng.random((m, rays)) < 0.5,
+                     rng.normal(size=(int(occ_len.sum()), 2)), occ_len, final, prev)
 
-    def frames(step_list, rows, key=((4, 4), 0.0, 0.0, 0.1)):
-        k = len(step_list)
-        return Frames(key, 9.0, np.array(step_list), [s * 0.05 for s in step_list], np.array(rows),
-                      [np.full((4, 4), float(s)) for s in step_list], [np.zeros(2)] * k, [np.ones(2)] * k)
-
-    held = Held()
-    held.add(Batch(frames=[frames([0, 3], [0, 3])], steps=steps(5, 0, prev=np.array([1.0, 2.0])),
-                   events=[(2, 0.1, "a", "contact")]), 0)
-    held.add(Batch(frames=[frames([6], [1])]), 5)  # images handed over before their steps (FRAMES_MAX)
-    held.add(Batch(steps=steps(4, 5, final=True), events=[(8, 0.4, "b", "goal_reached")]), 5)
-    held.add(Batch(frames=[frames([9], [0], key=((8, 8), 0.0, 0.0, 0.05))]), 9)
-    [g1, g2] = held.frame_groups()  # a new image shape starts a new group
-    assert g1.steps.tolist() == [0, 3, 6] and g1.rows.tolist() == [0, 3, 6]
-    assert g1.times == [0 * 0.05, 3 * 0.05, 6 * 0.05]
-    assert [float(u[0, 0]) for u in g1.u] == [0.0, 3.0, 6.0] and g2.rows.tolist() == [9] and g2.key[0] == (8, 8)
-    s = held.steps()
-    assert s.rows[:, 0].tolist() == list(range(9)) and s.ends.shape == (8, 3, 2) and s.hit.shape == (8, 3)
-    assert s.final_pose and s.prev.tolist() == [1.0, 2.0]
-    assert s.occ.shape == (5, 2) and s.occ_len.tolist() == [0] * 5 + [5, 0, 0, 0] and s.occ[0, 0] == 5.0
-    assert [e[2] for e in held.events] == ["a", "b"]
+    parts = [steps(5, 0, None)]
+    parts.append(steps(4, 5, parts[-1].rows[-1, 2:4].copy()))
+    parts.append(steps(3, 9, parts[-1].rows[-1, 2:4].copy(), final=True))
+    whole = Steps(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("rows", "ends", "hit", "occ", "occ_len")),
+                  True, None)
+    chunk, once = StepColumns(""), StepColumns("")
+    for p in parts:
+        chunk.add(p, Surfaces())
+    once.add(whole, Surfaces())
+    got, want = list(chunk.batches()), list(once.batches())
+    assert [g[0] for g in got] == [w[0] for w in want] and len(got) == 14  # every per-step entity, occupancy too
+    for (entity, gi, gc), (_, wi, wc) in zip(got, want, strict=True):
+        for g, w in zip(gi + gc, wi + wc, strict=True):
+            assert g.as_arrow_array().equals(w.as_arrow_array()), entity
+    robot = dict((e, c) for e, _, c in got)["/robot"][0].as_arrow_array()
+    assert len(robot) == 12 and len(dict((e, c) for e, _, c in got)["/robot/scan"][0].as_arrow_array()) == 11
     with pytest.raises(ValueError, match="final pose"):
-        held.add(Batch(steps=steps(2, 9)), 9)
+        chunk.add(steps(2, 12, None), Surfaces())

@@ -15,8 +15,8 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "Column", "colours", "pair_values", "pairs", "polylines2d", "rays2d", "scalars", "segments2d",
-           "time_columns", "triple_values", "triples", "units"]
+__all__ = ["ArrowBatch", "Column", "colours", "durations", "flat", "owned", "pair_values", "pairs", "polylines2d",
+           "rays", "rays2d", "scalars", "segments", "segments2d", "time_columns", "triple_values", "triples", "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
@@ -69,9 +69,21 @@ def owned(values: np.ndarray, dtype: Any) -> pa.Array:
     return pa.Array.from_buffers(_ARROW[dt], flat.size, [None, buf])
 
 
-def _fixed(values: np.ndarray, typ: pa.DataType, *, copy: bool = True) -> pa.Array:
-    """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32), a copy of ``values``."""
-    return pa.FixedSizeListArray.from_arrays(owned(values, np.float32), type=typ)
+def flat(dtype: Any, count: int, buf: pa.Buffer) -> pa.Array:
+    """The first ``count`` values of ``dtype`` in ``buf`` (arrow's own memory) as an arrow array (no copy)."""
+    return pa.Array.from_buffers(_ARROW[np.dtype(dtype)], count, [None, buf])
+
+
+def durations(ns: pa.Array | np.ndarray) -> pa.Array:
+    """int64 nanoseconds as a ``sim_time`` duration array (numpy values are copied: :func:`owned`)."""
+    return (ns if isinstance(ns, pa.Array) else owned(ns, np.int64)).view(_DURATION)
+
+
+def _fixed(values: np.ndarray | pa.Array, typ: pa.DataType) -> pa.Array:
+    """``(n, k)`` values as a fixed-size-list array of type ``typ`` (float32): a copy of numpy ``values``, or flat
+    float32 arrow values as they are."""
+    return pa.FixedSizeListArray.from_arrays(values if isinstance(values, pa.Array) else owned(values, np.float32),
+                                             type=typ)
 
 
 def pair_values(xy: np.ndarray) -> pa.Array:
@@ -109,30 +121,36 @@ def time_columns(steps: np.ndarray, times: np.ndarray) -> list[Column]:
     """The ``step`` and ``sim_time`` index columns (``times`` in seconds), in arrow's own memory (see :func:`owned`):
     the arrays ``rr.TimeColumn("step", sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=times)`` give."""
     ns = (np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64)
-    return [Column("step", owned(steps, np.int64)), Column("sim_time", owned(ns, np.int64).view(_DURATION))]
+    return [Column("step", owned(steps, np.int64)), Column("sim_time", durations(ns))]
 
 
-def pairs(descriptor: Any, xy: np.ndarray, lengths: np.ndarray | None = None) -> Column:
-    """2D positions or vectors ``(n, 2)`` (``Points2D:positions``, ``Arrows2D:vectors``, ...), split into rows
-    of ``lengths`` (``None``: one per row)."""
+def pairs(descriptor: Any, xy: np.ndarray | pa.Array, lengths: np.ndarray | None = None) -> Column:
+    """2D positions or vectors ``(n, 2)`` (``Points2D:positions``, ``Arrows2D:vectors``, ...; or their flat float32
+    arrow values), split into rows of ``lengths`` (``None``: one per row)."""
     return _column(descriptor, _fixed(xy, _PAIR), lengths)
 
 
-def triples(descriptor: Any, xyz: np.ndarray) -> Column:
-    """3D positions ``(n, 3)``, one per row (``Points3D:positions``)."""
+def triples(descriptor: Any, xyz: np.ndarray | pa.Array) -> Column:
+    """3D positions ``(n, 3)`` (or their flat float32 arrow values), one per row (``Points3D:positions``)."""
     return _column(descriptor, _fixed(xyz, _TRIPLE), None)
 
 
-def scalars(descriptor: Any, values: np.ndarray) -> Column:
-    """One float64 scalar per row (``Scalars:scalars``)."""
-    return _column(descriptor, owned(values, np.float64), None)  # a copy
+def scalars(descriptor: Any, values: np.ndarray | pa.Array) -> Column:
+    """One float64 scalar per row (``Scalars:scalars``; numpy values are copied)."""
+    return _column(descriptor, values if isinstance(values, pa.Array) else owned(values, np.float64), None)
+
+
+def segments(descriptor: Any, points: pa.Array) -> Column:
+    """Two-point line strips, one per row (``LineStrips2D:strips``), from their points' flat float32 values (4 a
+    row: start x, y, end x, y)."""
+    return _column(descriptor, _strips(points), None)
 
 
 def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> Column:
     """Two-point line strips ``a[i] -> b[i]``, one per row (``LineStrips2D:strips``)."""
     pts = np.empty((a.shape[0], 2, 2), np.float32)
     pts[:, 0], pts[:, 1] = a, b
-    return _column(descriptor, _strips(pts), None)
+    return segments(descriptor, owned(pts, np.float32))
 
 
 def units(points: np.ndarray) -> np.ndarray:
@@ -142,15 +160,21 @@ def units(points: np.ndarray) -> np.ndarray:
     return points.view(np.uint64)[..., 0]
 
 
+def rays(descriptor: Any, points: pa.Array, n: int, beams: int) -> Column:
+    """Row ``i`` of ``n`` holds ``beams`` two-point strips (``LineStrips2D:strips``), from their points' flat
+    float32 values (row after row, beam after beam: start x, y, end x, y)."""
+    offsets = owned(np.arange(0, n * beams + 1, beams), np.int32)
+    return Column(descriptor, pa.ListArray.from_arrays(offsets, _strips(points)))
+
+
 def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> Column:
     """Row ``i`` holds the two-point strips ``origins[i] -> ends[i, k]`` (``(n, 2)``, and ``(n, rays, 2)``
     float32): each step's beams (``LineStrips2D:strips``)."""
-    n, rays = ends.shape[:2]
-    pts = np.empty((n, rays, 2), np.uint64)  # (start, end) of each beam, as units
+    n, beams = ends.shape[:2]
+    pts = np.empty((n, beams, 2), np.uint64)  # (start, end) of each beam, as units
     pts[:, :, 0] = units(np.ascontiguousarray(origins, dtype=np.float32))[:, None]
     pts[:, :, 1] = units(np.ascontiguousarray(ends, dtype=np.float32))
-    offsets = owned(np.arange(0, n * rays + 1, rays), np.int32)
-    return Column(descriptor, pa.ListArray.from_arrays(offsets, _strips(pts.view(np.float32).reshape(-1, 2, 2))))
+    return rays(descriptor, owned(pts.view(np.float32), np.float32), n, beams)
 
 
 def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedComponentBatch:
@@ -164,8 +188,7 @@ def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedCompone
     return rr.DescribedComponentBatch(ArrowBatch(strips), descriptor)
 
 
-def _strips(pts: np.ndarray) -> pa.Array:
-    """Two-point strips from their points ``(m, 2, 2)`` (a fresh float32 array: used as it is)."""
-    m = pts.shape[0]
-    return pa.ListArray.from_arrays(owned(np.arange(0, 2 * m + 1, 2), np.int32), _fixed(pts.reshape(-1, 2), _PAIR),
-                                    type=_STRIP)
+def _strips(points: pa.Array) -> pa.Array:
+    """Two-point strips from their points' flat float32 values (4 a strip)."""
+    m = len(points) // 4
+    return pa.ListArray.from_arrays(owned(np.arange(0, 2 * m + 1, 2), np.int32), _fixed(points, _PAIR), type=_STRIP)

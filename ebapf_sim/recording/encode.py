@@ -9,6 +9,7 @@ writer process, or in the episode's own process when the recording is written in
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -37,52 +38,35 @@ def joined(pieces: list[tuple[list, list]]) -> tuple[list, list]:
 
 
 class Held:
-    """What the hand-overs of a chunk's steps brought, kept as it came until the chunk's columns are built (see
-    :class:`~ebapf_sim.recording.buffer.Batch`): the image groups, each with the chunk's row its rows count from,
-    the step batches, the events, the sources' rows and clears, and the movers' positions."""
+    """What the hand-overs of a chunk's steps brought, until the chunk is sent: the per-step entities' columns
+    (filled as each batch comes: :class:`StepColumns`), the field images' values (:func:`frame_values`), and
+    the events, the sources' rows and clears and the movers' positions as they came (see
+    :class:`~ebapf_sim.recording.buffer.Batch`)."""
 
-    def __init__(self) -> None:
-        self.frames: list[tuple[Frames, int]] = []
-        self.step_parts: list[Steps] = []
+    def __init__(self, root: str) -> None:
+        self.steps = StepColumns(root)
+        self.frames: list[FrameValues] = []
         self.events: list[tuple] = []
         self.sources: list[tuple] = []
         self.source_clears: list[tuple] = []
         self.movers: list[tuple] = []
 
-    def add(self, b: HandOver, row: int) -> None:
-        """A hand-over whose first step (if it has steps) is the chunk's row ``row``: the steps waiting before
-        it. Its images' rows count from there too (an image comes before the row it was logged before)."""
-        self.frames += [(f, row) for f in b.frames]
-        if b.steps is not None:
-            if self.step_parts and self.step_parts[-1].final_pose:
-                raise ValueError("steps handed over after an episode's final pose")
-            self.step_parts.append(b.steps)
+    def add_rows(self, b: HandOver) -> None:
+        """A hand-over's occasional rows."""
         self.events += b.events
         self.sources += b.sources
         self.source_clears += b.source_clears
         self.movers += b.movers
 
-    def frame_groups(self) -> list[Frames]:
-        """The images, each run of one shape and colour range as one group, their rows the chunk's."""
-        runs: list[list[tuple[Frames, int]]] = []
-        for f, row in self.frames:
-            if runs and (runs[-1][0][0].key, runs[-1][0][0].u_max) == (f.key, f.u_max):
-                runs[-1].append((f, row))
+    def frame_runs(self) -> list[list[FrameValues]]:
+        """The images in runs of one shape and colour range (one chunk per entity each)."""
+        runs: list[list[FrameValues]] = []
+        for f in self.frames:
+            if runs and runs[-1][0].templates is f.templates:
+                runs[-1].append(f)
             else:
-                runs.append([(f, row)])
-        return [Frames(run[0][0].key, run[0][0].u_max, np.concatenate([f.steps for f, _ in run]),
-                       [t for f, _ in run for t in f.times], np.concatenate([f.rows + row for f, row in run]),
-                       [u for f, _ in run for u in f.u], [a for f, _ in run for a in f.ax],
-                       [a for f, _ in run for a in f.ay]) for run in runs]
-
-    def steps(self) -> Steps | None:
-        """The step batches as one (``None`` if there are none): their rows in order."""
-        parts = self.step_parts
-        if len(parts) <= 1:
-            return parts[0] if parts else None
-        return Steps(np.concatenate([p.rows for p in parts]), np.concatenate([p.ends for p in parts]),
-                     np.concatenate([p.hit for p in parts]), np.concatenate([p.occ for p in parts]),
-                     np.concatenate([p.occ_len for p in parts]), parts[-1].final_pose, parts[0].prev)
+                runs.append([f])
+        return runs
 
 
 def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:
@@ -125,48 +109,122 @@ class Surfaces:
             self.items = [(0, *self.items[-1][1:])]
 
 
-def step_batches(steps: Steps, root: str, surfaces: Surfaces) -> Iterator[Batch]:
-    """``(entity, indexes, columns)`` for every per-step entity of a batch of steps.
+class _Rows:
+    """Rows of one shape and type in memory of arrow's own (see :func:`~ebapf_sim.recording.columns.owned`), grown
+    as rows come: :attr:`view` to fill, :meth:`values` the first rows as a flat arrow array (no copy)."""
 
-    Every array handed to rerun is a fresh copy (the column builders copy): rerun may keep a zero-copy
-    reference to an array until it encodes the chunk on another thread. A final pose row (see
-    :meth:`~ebapf_sim.recording.buffer.StepBuffer.append_pose`) is always the last row; it only has the pose,
-    the path and the distance to the goal, so the other entities get one row fewer.
+    def __init__(self, dtype: Any, shape: tuple[int, ...] = ()):
+        self.dtype, self.shape, self.width = np.dtype(dtype), shape, int(np.prod(shape, dtype=np.int64))
+        self.buf: pa.Buffer | None = None
+        self.view = np.empty((0, *shape), self.dtype)
+
+    def reserve(self, rows: int) -> None:
+        if rows <= len(self.view):
+            return
+        cap = max(rows, 2 * len(self.view), 1024)
+        buf = pa.allocate_buffer(cap * self.width * self.dtype.itemsize)
+        view = np.frombuffer(buf, self.dtype).reshape(cap, *self.shape)
+        view[:len(self.view)] = self.view
+        self.buf, self.view = buf, view
+
+    def values(self, rows: int) -> pa.Array:
+        return col.flat(self.dtype, rows * self.width, self.buf)
+
+
+_D_POINTS, _D_STRIPS = rr.Points2D.descriptor_positions(), rr.LineStrips2D.descriptor_strips()
+_D_POINTS3, _D_SCALARS = rr.Points3D.descriptor_positions(), rr.Scalars.descriptor_scalars()
+_D_ORIGINS, _D_VECTORS = rr.Arrows2D.descriptor_origins(), rr.Arrows2D.descriptor_vectors()
+
+
+class StepColumns:
+    """The per-step entities' columns of one chunk: each batch of steps (:meth:`add`) is worked out when it comes
+    (on the writer's time, while the episode runs) into arrays of arrow's own memory, which :meth:`batches` only
+    wraps when the chunk is sent (so that the chunk sent at the episode's end costs little there).
+
+    Each row holds what logging it alone would have held. A final pose row (see
+    :meth:`~ebapf_sim.recording.buffer.StepBuffer.append_pose`) is always the last row; it only has the pose, the
+    path and the distance to the goal, so the other entities get one row fewer.
     """
-    rows = steps.rows
-    metrics = metrics_of(rows)
-    n = rows.shape[0]
-    m = n - 1 if steps.final_pose else n
-    stamps, times = rows[:, _STEP].astype(np.int64), rows[:, _TIME].copy()
-    pos = rows[:, _POS]
-    every = col.time_columns(stamps, times)
-    yield entity_path("robot", root), every, [col.pairs(rr.Points2D.descriptor_positions(), pos)]
-    prev = np.vstack([pos[:1] if steps.prev is None else steps.prev[None], pos[:-1]])
-    yield entity_path("path", root), every, [col.segments2d(rr.LineStrips2D.descriptor_strips(), prev, pos)]
-    xyz = np.column_stack([pos, surfaces.heights(pos)])
-    yield entity_path("surface_robot", root), every, [col.triples(rr.Points3D.descriptor_positions(), xyz)]
-    metric = rr.Scalars.descriptor_scalars()
-    yield entity_path(METRICS[0], root), every, [col.scalars(metric, metrics[:, 0])]
-    occ_len = steps.occ_len
-    if occ_len.any():
-        cut = np.flatnonzero(occ_len)  # only the steps that added cells
-        yield (entity_path("occupancy", root), col.time_columns(stamps[cut], times[cut]),
-               [col.pairs(rr.Points2D.descriptor_positions(), steps.occ, occ_len[cut])])
-    if m == 0:
-        return
-    idx = every if m == n else col.time_columns(stamps[:m].copy(), times[:m].copy())
-    pos = pos[:m]
-    for i, name in enumerate(METRICS[1:], start=1):
-        yield entity_path(name, root), idx, [col.scalars(metric, metrics[:m, i])]
-    arrows = force_arrows(rows[:m, _FORCES].reshape(-1, 2)).reshape(m, len(FORCES), 2)  # all four at once
-    origins = col.pairs(rr.Arrows2D.descriptor_origins(), pos)  # the same column for the four entities
-    for i, key in enumerate(FORCES):
-        yield entity_path(key, root), idx, [origins, col.pairs(rr.Arrows2D.descriptor_vectors(), arrows[:, i])]
-    ends = steps.ends[:m]
-    yield entity_path("scan", root), idx, [col.rays2d(rr.LineStrips2D.descriptor_strips(), pos, ends)]
-    hit = steps.hit[:m]
-    hits = col.units(ends)[hit].view(np.float32).reshape(-1, 2)  # a copy: the hit ends, in beam order
-    yield entity_path("hits", root), idx, [col.pairs(rr.Points2D.descriptor_positions(), hits, hit.sum(axis=1))]
+
+    def __init__(self, root: str):
+        self.root = root
+        self.n = 0  # rows
+        self.final_pose = False
+        self._step, self._ns = _Rows(np.int64), _Rows(np.int64)
+        self._pos, self._seg, self._xyz = _Rows(np.float32, (2,)), _Rows(np.float32, (2, 2)), _Rows(np.float32, (3,))
+        self._metrics = [_Rows(np.float64) for _ in METRICS]
+        self._arrows = [_Rows(np.float32, (2,)) for _ in FORCES]
+        self._rays: _Rows | None = None  # (rays, 2 points, 2): each beam's strip
+        self._occ: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []  # steps, ns, cells, lengths
+        self._hits: list[tuple[np.ndarray, np.ndarray]] = []  # the hit ends, how many at each row
+
+    def add(self, steps: Steps, surfaces: Surfaces) -> None:
+        """A batch of steps (in order), under the surfaces of ``surfaces`` (its rows the batch's)."""
+        if self.final_pose:
+            raise ValueError("steps handed over after an episode's final pose")
+        rows = steps.rows
+        n = rows.shape[0]
+        m = n - 1 if steps.final_pose else n
+        k, rays = self.n, steps.ends.shape[1]
+        if self._rays is None:
+            self._rays = _Rows(np.float32, (rays, 2, 2))
+        for r in (self._step, self._ns, self._pos, self._seg, self._xyz, *self._metrics, *self._arrows, self._rays):
+            r.reserve(k + n)
+        stamps = rows[:, _STEP].astype(np.int64)
+        ns = (rows[:, _TIME] * 1e9).astype("timedelta64[ns]").view(np.int64)  # as rr.TimeColumn(duration=...) does
+        self._step.view[k:k + n], self._ns.view[k:k + n] = stamps, ns
+        pos = rows[:, _POS]
+        self._pos.view[k:k + n] = pos
+        seg = self._seg.view[k:k + n]  # the path: one segment per step, from the position before
+        seg[0, 0] = pos[0] if steps.prev is None else steps.prev
+        seg[1:, 0], seg[:, 1] = pos[:-1], pos
+        xyz = self._xyz.view[k:k + n]
+        xyz[:, :2], xyz[:, 2] = pos, surfaces.heights(pos)
+        metrics = metrics_of(rows)
+        for i, r in enumerate(self._metrics):
+            r.view[k:k + n] = metrics[:, i]
+        arrows = force_arrows(rows[:m, _FORCES].reshape(-1, 2)).reshape(m, len(FORCES), 2)  # all four at once
+        for i, r in enumerate(self._arrows):
+            r.view[k:k + m] = arrows[:, i]
+        ends = steps.ends[:m]
+        beams = self._rays.view[k:k + m].view(np.uint64)[..., 0]  # (start, end) of each beam, as units
+        beams[:, :, 0] = col.units(np.ascontiguousarray(pos[:m], dtype=np.float32))[:, None]
+        beams[:, :, 1] = col.units(ends)
+        hit = steps.hit[:m]
+        self._hits.append((col.units(ends)[hit].view(np.float32).reshape(-1, 2), hit.sum(axis=1)))  # in beam order
+        if steps.occ_len.any():
+            cut = np.flatnonzero(steps.occ_len)  # only the steps that added cells
+            self._occ.append((stamps[cut], ns[cut], steps.occ, steps.occ_len[cut]))
+        self.n, self.final_pose = k + n, steps.final_pose
+
+    def batches(self) -> Iterator[Batch]:
+        """``(entity, indexes, columns)`` for every per-step entity (nothing when no steps came)."""
+        n, root = self.n, self.root
+        if not n:
+            return
+        m = n - 1 if self.final_pose else n
+        every = [col.Column("step", self._step.values(n)), col.Column("sim_time", col.durations(self._ns.values(n)))]
+        yield entity_path("robot", root), every, [col.pairs(_D_POINTS, self._pos.values(n))]
+        yield entity_path("path", root), every, [col.segments(_D_STRIPS, self._seg.values(n))]
+        yield entity_path("surface_robot", root), every, [col.triples(_D_POINTS3, self._xyz.values(n))]
+        yield entity_path(METRICS[0], root), every, [col.scalars(_D_SCALARS, self._metrics[0].values(n))]
+        if self._occ:
+            stamps, ns, cells, lengths = (np.concatenate(parts) for parts in zip(*self._occ, strict=True))
+            yield (entity_path("occupancy", root),
+                   [col.Column("step", col.owned(stamps, np.int64)), col.Column("sim_time", col.durations(ns))],
+                   [col.pairs(_D_POINTS, cells, lengths)])
+        if m == 0:
+            return
+        idx = every if m == n else [col.Column(c.timeline_name(), c.as_arrow_array().slice(0, m)) for c in every]
+        for i, name in enumerate(METRICS[1:], start=1):
+            yield entity_path(name, root), idx, [col.scalars(_D_SCALARS, self._metrics[i].values(m))]
+        origins = col.pairs(_D_ORIGINS, self._pos.values(m))  # the same column for the four entities
+        for key, r in zip(FORCES, self._arrows, strict=True):
+            yield entity_path(key, root), idx, [origins, col.pairs(_D_VECTORS, r.values(m))]
+        rays = self._rays.shape[0]
+        yield entity_path("scan", root), idx, [col.rays(_D_STRIPS, self._rays.values(m), m, rays)]
+        hits, counts = (np.concatenate(parts) for parts in zip(*self._hits, strict=True))
+        yield entity_path("hits", root), idx, [col.pairs(_D_POINTS, hits, counts)]
 
 
 class FrameTemplates:
@@ -183,13 +241,28 @@ class FrameTemplates:
                                                       vertex_colors=g.surface_colours(q)))
 
 
-def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfaces | None,
-                  with_surface: bool) -> list[Batch]:
-    """The columns of a group of field images of one shape; each image's surface goes to ``surfaces``.
+@dataclass
+class FrameValues:
+    """A group of field images worked out when it came (:func:`frame_values`): their steps and times, quantised
+    potentials ``q`` ``(k, ny, nx)``, arrows ``(k, a, 2)`` and, for a 3D surface, its vertices ``(k, v, 3)`` and
+    packed colours ``(k * v,)``; ``templates`` those of their shape."""
+
+    templates: FrameTemplates
+    steps: np.ndarray
+    times: list[float]
+    q: np.ndarray
+    vectors: np.ndarray
+    vertices: np.ndarray | None
+    colours: np.ndarray | None
+
+
+def frame_values(frames: Frames, t: FrameTemplates, surfaces: Surfaces | None, with_surface: bool) -> FrameValues:
+    """The values of a group of field images of one shape; each image's surface goes to ``surfaces`` (under the
+    rows it was logged before).
 
     The quantisation, the arrows and the surfaces of all the images are computed together (stacked arrays:
     the same values, element by element, as one image at a time)."""
-    g, k = t.geometry, len(frames.steps)
+    g = t.geometry
     u = np.stack(frames.u)
     np.clip(u, 0.0, t.u_max, out=u)  # (in place: a fresh stack)
     u *= 255.0 / t.u_max
@@ -198,17 +271,29 @@ def frame_batches(frames: Frames, t: FrameTemplates, root: str, surfaces: Surfac
         for row, qi in zip(frames.rows, q, strict=True):
             surfaces.add(int(row), g, qi)
     vectors = g.arrow_vectors(np.stack(frames.ax), np.stack(frames.ay))
-    index = [rr.TimeColumn("step", sequence=frames.steps),
-             rr.TimeColumn("sim_time", duration=nanoseconds(frames.times))]
-    out = [(entity_path("potential", root), index, t.potential.columns(k, buffer=[qi.tobytes() for qi in q])),
+    return FrameValues(t, frames.steps, list(frames.times), q, vectors, g.surface_vertices(q) if with_surface else None,
+                       g.surface_colours(q) if with_surface else None)
+
+
+def frame_batches(run: list[FrameValues], root: str) -> list[Batch]:
+    """The columns of a run of field-image groups of one shape (one chunk per entity)."""
+    t = run[0].templates
+    steps = np.concatenate([f.steps for f in run])
+    k = len(steps)
+    index = [rr.TimeColumn("step", sequence=steps),
+             rr.TimeColumn("sim_time", duration=nanoseconds([x for f in run for x in f.times]))]
+    vectors = np.concatenate([f.vectors for f in run])
+    out = [(entity_path("potential", root), index,
+            t.potential.columns(k, buffer=[qi.tobytes() for f in run for qi in f.q])),
            (entity_path("gradient", root), index,
             t.gradient.columns(k, vectors=(col.pair_values(vectors.reshape(-1, 2)), np.full(k, vectors.shape[1]))))]
-    if with_surface:
-        vertices = g.surface_vertices(q)
+    if run[0].vertices is not None:
+        vertices = np.concatenate([f.vertices for f in run])
         lengths = np.full(k, vertices.shape[1])
         out.append((entity_path("surface", root), index,
                     t.surface.columns(k, vertex_positions=(col.triple_values(vertices.reshape(-1, 3)), lengths),
-                                      vertex_colors=(col.colours(g.surface_colours(q)), lengths))))
+                                      vertex_colors=(col.colours(np.concatenate([f.colours for f in run])),
+                                                     lengths))))
     return out
 
 

@@ -249,7 +249,7 @@ class _Root:
         self.lw = 0.02
         self.templates: encode.FrameTemplates | None = None
         self.surfaces = encode.Surfaces()
-        self.held = encode.Held()  # what the hand-overs of the steps waiting brought, as it came
+        self.held = encode.Held(root)  # what the hand-overs of the steps waiting brought
         self.waiting = 0  # steps waiting
 
     def _p(self, key: str) -> str:
@@ -323,24 +323,28 @@ class _Root:
 
     # -- batches ----------------------------------------------------------------------------------
     def batch(self, b: Batch) -> None:
-        """Take a hand-over: it waits as it came, with those before, until :data:`CHUNK_STEPS` steps are waiting
-        (then :meth:`send` builds the columns of them all and sends one chunk per entity); the controller drawings
-        are logged now. A chunk's columns are built once, not once per hand-over: most of the cost of building
-        columns is per column, not per row (a 1,000-step chunk costs about 2 x a 250-step batch)."""
-        self.held.add(b, self.waiting)
+        """Take a hand-over: its images and steps are worked out now into what their columns need (see
+        :class:`~ebapf_sim.recording.encode.StepColumns`), and wait, with those before, until :data:`CHUNK_STEPS`
+        steps are waiting; then :meth:`send` wraps them and sends one chunk per entity. The controller drawings
+        are logged now. The images come first: they give the rows their surfaces."""
+        held, surfaces = self.held, self.surfaces
+        for frames in b.frames:
+            held.frames.append(encode.frame_values(frames, self._templates(frames), surfaces, self.surface))
         for step, time_s, kind, name, value in b.viz:
             self._log_viz(step, time_s, kind, name, value)
         if b.steps is not None:
+            held.steps.add(b.steps, surfaces)
+            surfaces.next_batch()
             self.waiting += b.steps.rows.shape[0]
+        held.add_rows(b)
         if self.waiting >= CHUNK_STEPS:
             self.send()
 
     def send(self) -> None:
-        """Build the columns of what waits and send them, one ``send_columns`` chunk per entity (two for the
-        sources: their rows and their clears). The images come first: they give the rows their surfaces."""
-        held, self.held, self.waiting = self.held, encode.Held(), 0
-        root, surfaces = self.root, self.surfaces
-        skip = "" if self.surface else entity_path("surface_robot", root)  # a fleet's robots: no surface
+        """Send what waits, one ``send_columns`` chunk per entity (two for the sources: their rows and their
+        clears; one per run of images of one shape)."""
+        held, self.held, self.waiting = self.held, encode.Held(self.root), 0
+        skip = "" if self.surface else entity_path("surface_robot", self.root)  # a fleet's robots: no surface
         pending: dict[tuple[str, str], list[tuple[list, list]]] = {}  # (entity, kind) -> its columns, in order
 
         def keep(batches: Any, kind: str = "") -> None:
@@ -348,12 +352,9 @@ class _Root:
                 if entity != skip:
                     pending.setdefault((entity, kind), []).append((indexes, columns))
 
-        for frames in held.frame_groups():
-            keep(encode.frame_batches(frames, self._templates(frames), root, surfaces, self.surface))
-        steps = held.steps()
-        if steps is not None:
-            keep(encode.step_batches(steps, root, surfaces))
-            surfaces.next_batch()
+        for run in held.frame_runs():
+            keep(encode.frame_batches(run, self.root))
+        keep(held.steps.batches())
         events = [(step, t, {"text": text, "level": _EVENT_LEVELS.get(kind, rr.TextLogLevel.INFO), "kind": kind})
                   for step, t, text, kind in held.events]
         keep(encode.row_batch(self._p("events"), _T_EVENT, events, extra="kind"))
