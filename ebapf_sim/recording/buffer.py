@@ -193,7 +193,7 @@ class FrameBuffer:
     """Field images waiting to be handed over, all of one shape.
 
     An image costs two copies when it comes (the potential, and the force at the arrow sub-grid); the
-    quantisation, the arrows and the surfaces are the writer's (:func:`~ebapf_sim.recording.encode.frame_batches`).
+    quantisation, the arrows and the surfaces are the writer's (:func:`~ebapf_sim.recording.encode.frame_values`).
     """
 
     def __init__(self, geometry: FieldGeometry, u_max: float):
