@@ -291,3 +291,13 @@ def test_a_chunk_filled_batch_by_batch_holds_the_columns_of_its_steps_sent_at_on
     assert len(robot) == 12 and len(dict((e, c) for e, _, c in got)["/robot/scan"][0].as_arrow_array()) == 11
     with pytest.raises(ValueError, match="final pose"):
         chunk.add(steps(2, 12, None), Surfaces())
+
+
+def test_a_chunk_sends_its_images_in_runs_of_one_shape():
+    from ebapf_sim.recording.encode import FrameValues, Held
+
+    a, b = object(), object()  # two shapes' templates
+    held = Held("")
+    held.frames = [FrameValues(t, np.array([s]), [0.05 * s], None, None, None, None)
+                   for s, t in enumerate((a, a, b, a))]
+    assert [[int(f.steps[0]) for f in run] for run in held.frame_runs()] == [[0, 1], [2], [3]]
