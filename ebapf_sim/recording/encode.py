@@ -22,7 +22,7 @@ from ebapf_sim.recording.buffer import Batch as HandOver
 from ebapf_sim.recording.style import FORCES, METRICS, FieldGeometry, entity_path, force_arrows
 from ebapf_sim.recording.template import Template
 
-Batch = tuple[str, list[rr.TimeColumn], list[rr.ComponentColumn]]
+Batch = tuple[str, list[col.Column], list[col.Column]]
 """``(entity, index columns, component columns)``: the arguments of one ``send_columns`` call."""
 
 
@@ -73,6 +73,13 @@ def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:
     """``sim_time`` values (s) as rerun's ``set_time`` turns them into nanoseconds (rounded), for the
     occasional rows: the same times as when each was logged on its own."""
     return np.array([round(1e9 * float(t)) for t in times_s], np.int64).astype("timedelta64[ns]")
+
+
+def _index(steps: Any, times_s: Any) -> list[col.Column]:
+    """The index columns of occasional rows (images, events, the sources): what ``rr.TimeColumn("step",
+    sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=nanoseconds(times_s))`` give."""
+    return [col.Column("step", col.owned(np.asarray(steps, np.int64), np.int64)),
+            col.Column("sim_time", col.durations(nanoseconds(times_s).view(np.int64)))]
 
 
 class Surfaces:
@@ -280,8 +287,7 @@ def frame_batches(run: list[FrameValues], root: str) -> list[Batch]:
     t = run[0].templates
     steps = np.concatenate([f.steps for f in run])
     k = len(steps)
-    index = [rr.TimeColumn("step", sequence=steps),
-             rr.TimeColumn("sim_time", duration=nanoseconds([x for f in run for x in f.times]))]
+    index = _index(steps, [x for f in run for x in f.times])
     vectors = np.concatenate([f.vectors for f in run])
     out = [(entity_path("potential", root), index,
             t.potential.columns(k, buffer=[qi.tobytes() for f in run for qi in f.q])),
@@ -311,8 +317,7 @@ def row_batch(entity: str, template: Template, rows: list[tuple], extra: str | N
         return []
     n = len(rows)
     fields = [r[2] for r in rows]
-    index = [rr.TimeColumn("step", sequence=[r[0] for r in rows]),
-             rr.TimeColumn("sim_time", duration=nanoseconds([r[1] for r in rows]))]
+    index = _index([r[0] for r in rows], [r[1] for r in rows])
     given: dict[str, Any] = {}
     for name in fields[0]:
         if name == extra:

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from ebapf_sim.recording.columns import ArrowBatch
+from ebapf_sim.recording.columns import Column, offsets_of
 
 __all__ = ["Template"]
 
@@ -50,7 +50,7 @@ class Template:
             out[i] = rr.DescribedComponentBatch(cls(value), descr)
         return out
 
-    def columns(self, rows: int, **fields: Any) -> list[rr.ComponentColumn]:
+    def columns(self, rows: int, **fields: Any) -> list[Column]:
         """The archetype's components as ``send_columns`` columns of ``rows`` rows.
 
         Each of ``fields`` (archetype field name -> the values of all rows, one instance per row, or
@@ -65,14 +65,15 @@ class Template:
             if name in fields:
                 value = fields[name]
                 values, lengths = value if isinstance(value, tuple) else (value, None)
-                batch = ArrowBatch(values) if isinstance(values, pa.Array) else self._slot[name][1](values)
-                out.append(rr.ComponentColumn(descr, batch, lengths=lengths))
+                array = values if isinstance(values, pa.Array) else self._slot[name][1](values).as_arrow_array()
+                out.append(Column(descr, pa.ListArray.from_arrays(offsets_of(len(array), lengths), array)))
             else:
                 out.append(_repeated(descr, b.as_arrow_array(), rows))
         return out
 
 
-def _repeated(descr: Any, array: pa.Array, rows: int) -> rr.ComponentColumn:
+def _repeated(descr: Any, array: pa.Array, rows: int) -> Column:
     """A component of ``len(array)`` instances, the same on each of ``rows`` rows."""
     m = len(array)  # concat_arrays, not take: take would import pyarrow.compute (40 ms, once per process)
-    return rr.ComponentColumn(descr, ArrowBatch(pa.concat_arrays([array] * rows)), lengths=np.full(rows, m, np.int32))
+    return Column(descr, pa.ListArray.from_arrays(offsets_of(rows * m, np.full(rows, m)),
+                                                  pa.concat_arrays([array] * rows)))
