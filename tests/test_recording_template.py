@@ -123,11 +123,11 @@ def test_direct_columns_equal_the_archetypes_own():
     a, b = xy[:6], rng.normal(size=(6, 2))
     strips = np.stack([a, b], axis=1)
     [want] = rr.LineStrips2D.columns(strips=strips)
-    same(col.segments2d(rr.LineStrips2D.descriptor_strips(), a, b), want)
+    same(col.segments(rr.LineStrips2D.descriptor_strips(), col.owned(strips, np.float32)), want)
     origins, ends = rng.normal(size=(3, 2)), rng.normal(size=(3, 4, 2))
     beams = np.stack([np.broadcast_to(origins[:, None], ends.shape), ends], axis=2).reshape(-1, 2, 2)
     [want] = rr.LineStrips2D.columns(strips=beams).partition([4, 4, 4])
-    same(col.rays2d(rr.LineStrips2D.descriptor_strips(), origins, ends), want)
+    same(col.rays(rr.LineStrips2D.descriptor_strips(), col.owned(beams, np.float32), 3, 4), want)
     rgba = VIRIDIS_RGBA32[[0, 40, 255]]
     for got, want in ((col.pair_values(xy), rr.components.Vector2DBatch(xy)),
                       (col.triple_values(xyz), rr.components.Position3DBatch(xyz)),

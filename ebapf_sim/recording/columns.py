@@ -15,8 +15,8 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-__all__ = ["ArrowBatch", "Column", "colours", "durations", "flat", "owned", "pair_values", "pairs", "polylines2d",
-           "rays", "rays2d", "scalars", "segments", "segments2d", "time_columns", "triple_values", "triples", "units"]
+__all__ = ["ArrowBatch", "Column", "colours", "durations", "flat", "index_columns", "owned", "pair_values", "pairs",
+           "polylines2d", "rays", "scalars", "segments", "sim_ns", "time_columns", "triple_values", "triples", "units"]
 
 _PAIR = rr.components.Position2DBatch([(0.0, 0.0)]).as_arrow_array().type  # also Vector2D's
 _TRIPLE = rr.components.Position3DBatch([(0.0, 0.0, 0.0)]).as_arrow_array().type
@@ -117,11 +117,22 @@ def offsets_of(n: int, lengths: np.ndarray | None) -> pa.Array:
     return owned(offsets, np.int32)
 
 
+def sim_ns(times: np.ndarray) -> np.ndarray:
+    """Per-step ``sim_time`` values (s) as int64 nanoseconds, as ``rr.TimeColumn("sim_time", duration=times)`` turns
+    them (truncated)."""
+    return (np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64)
+
+
+def index_columns(steps: Any, ns: np.ndarray | pa.Array) -> list[Column]:
+    """The ``step`` and ``sim_time`` index columns of rows at ``steps`` and ``ns`` (int64 nanoseconds), in arrow's own
+    memory (numpy values are copied: see :func:`owned`)."""
+    return [Column("step", owned(np.asarray(steps, np.int64), np.int64)), Column("sim_time", durations(ns))]
+
+
 def time_columns(steps: np.ndarray, times: np.ndarray) -> list[Column]:
-    """The ``step`` and ``sim_time`` index columns (``times`` in seconds), in arrow's own memory (see :func:`owned`):
-    the arrays ``rr.TimeColumn("step", sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=times)`` give."""
-    ns = (np.asarray(times) * 1e9).astype("timedelta64[ns]").view(np.int64)
-    return [Column("step", owned(steps, np.int64)), Column("sim_time", durations(ns))]
+    """The ``step`` and ``sim_time`` index columns (``times`` in seconds): the arrays ``rr.TimeColumn("step",
+    sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=times)`` give."""
+    return index_columns(steps, sim_ns(times))
 
 
 def pairs(descriptor: Any, xy: np.ndarray | pa.Array, lengths: np.ndarray | None = None) -> Column:
@@ -146,13 +157,6 @@ def segments(descriptor: Any, points: pa.Array) -> Column:
     return _column(descriptor, _strips(points), None)
 
 
-def segments2d(descriptor: Any, a: np.ndarray, b: np.ndarray) -> Column:
-    """Two-point line strips ``a[i] -> b[i]``, one per row (``LineStrips2D:strips``)."""
-    pts = np.empty((a.shape[0], 2, 2), np.float32)
-    pts[:, 0], pts[:, 1] = a, b
-    return segments(descriptor, owned(pts, np.float32))
-
-
 def units(points: np.ndarray) -> np.ndarray:
     """float32 points ``(..., 2)`` (C-contiguous) viewed as one 8-byte unit each ``(...)``, and back with
     ``.view(np.float32)``: a bit copy, no conversion. numpy moves arrays whose last axis holds 2 elements
@@ -165,16 +169,6 @@ def rays(descriptor: Any, points: pa.Array, n: int, beams: int) -> Column:
     float32 values (row after row, beam after beam: start x, y, end x, y)."""
     offsets = owned(np.arange(0, n * beams + 1, beams), np.int32)
     return Column(descriptor, pa.ListArray.from_arrays(offsets, _strips(points)))
-
-
-def rays2d(descriptor: Any, origins: np.ndarray, ends: np.ndarray) -> Column:
-    """Row ``i`` holds the two-point strips ``origins[i] -> ends[i, k]`` (``(n, 2)``, and ``(n, rays, 2)``
-    float32): each step's beams (``LineStrips2D:strips``)."""
-    n, beams = ends.shape[:2]
-    pts = np.empty((n, beams, 2), np.uint64)  # (start, end) of each beam, as units
-    pts[:, :, 0] = units(np.ascontiguousarray(origins, dtype=np.float32))[:, None]
-    pts[:, :, 1] = units(np.ascontiguousarray(ends, dtype=np.float32))
-    return rays(descriptor, owned(pts.view(np.float32), np.float32), n, beams)
 
 
 def polylines2d(descriptor: Any, lines: list[np.ndarray]) -> rr.DescribedComponentBatch:

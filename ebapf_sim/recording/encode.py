@@ -78,8 +78,7 @@ def nanoseconds(times_s: list[float] | np.ndarray) -> np.ndarray:
 def _index(steps: Any, times_s: Any) -> list[col.Column]:
     """The index columns of occasional rows (images, events, the sources): what ``rr.TimeColumn("step",
     sequence=steps)`` and ``rr.TimeColumn("sim_time", duration=nanoseconds(times_s))`` give."""
-    return [col.Column("step", col.owned(np.asarray(steps, np.int64), np.int64)),
-            col.Column("sim_time", col.durations(nanoseconds(times_s).view(np.int64)))]
+    return col.index_columns(steps, nanoseconds(times_s).view(np.int64))
 
 
 class Surfaces:
@@ -178,7 +177,7 @@ class StepColumns:
         for r in (self._step, self._ns, self._pos, self._seg, self._xyz, *self._metrics, *self._arrows, self._rays):
             r.reserve(k + n)
         stamps = rows[:, _STEP].astype(np.int64)
-        ns = (rows[:, _TIME] * 1e9).astype("timedelta64[ns]").view(np.int64)  # as rr.TimeColumn(duration=...) does
+        ns = col.sim_ns(rows[:, _TIME])
         self._step.view[k:k + n], self._ns.view[k:k + n] = stamps, ns
         pos = rows[:, _POS]
         self._pos.view[k:k + n] = pos
@@ -193,12 +192,12 @@ class StepColumns:
         arrows = force_arrows(rows[:m, _FORCES].reshape(-1, 2)).reshape(m, len(FORCES), 2)  # all four at once
         for i, r in enumerate(self._arrows):
             r.view[k:k + m] = arrows[:, i]
-        ends = steps.ends[:m]
+        ends = col.units(steps.ends[:m])  # each beam's end point as one unit
         beams = self._rays.view[k:k + m].view(np.uint64)[..., 0]  # (start, end) of each beam, as units
         beams[:, :, 0] = col.units(np.ascontiguousarray(pos[:m], dtype=np.float32))[:, None]
-        beams[:, :, 1] = col.units(ends)
+        beams[:, :, 1] = ends
         hit = steps.hit[:m]
-        self._hits.append((col.units(ends)[hit].view(np.float32).reshape(-1, 2), hit.sum(axis=1)))  # in beam order
+        self._hits.append((ends[hit].view(np.float32).reshape(-1, 2), hit.sum(axis=1)))  # in beam order
         if steps.occ_len.any():
             cut = np.flatnonzero(steps.occ_len)  # only the steps that added cells
             self._occ.append((stamps[cut], ns[cut], steps.occ, steps.occ_len[cut]))
@@ -217,9 +216,7 @@ class StepColumns:
         yield entity_path(METRICS[0], root), every, [col.scalars(_D_SCALARS, self._metrics[0].values(n))]
         if self._occ:
             stamps, ns, cells, lengths = (np.concatenate(parts) for parts in zip(*self._occ, strict=True))
-            yield (entity_path("occupancy", root),
-                   [col.Column("step", col.owned(stamps, np.int64)), col.Column("sim_time", col.durations(ns))],
-                   [col.pairs(_D_POINTS, cells, lengths)])
+            yield entity_path("occupancy", root), col.index_columns(stamps, ns), [col.pairs(_D_POINTS, cells, lengths)]
         if m == 0:
             return
         idx = every if m == n else [col.Column(c.timeline_name(), c.as_arrow_array().slice(0, m)) for c in every]
