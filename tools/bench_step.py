@@ -10,7 +10,7 @@ controller minus the field).
 ``full_field_us`` is one recomputation of the whole field image (display only, never per step).
 
     python tools/bench_step.py [--json] [--steps N] [--repeats K] [--record] [--record-only] [--record-parts]
-                               [--rays N]
+                               [--record-split] [--rays N]
     python tools/bench_step.py --world FILE.toml [--controllers apf,ebapf,ebapf_plus] [--steps N]
 
 ``--world`` measures the given world instead (mean / median / p99 step per controller, and the
@@ -31,7 +31,12 @@ step itself slowed down by the recording's work between its phases, and by the w
 The figures are the recorded run's after a first one that started the writer process;
 ``record_first_extra_s`` is what that first one added, start-up included. ``writer_cpu_us_per_step`` is the
 writer process's CPU time per step (its work, beside the episode's). ``--writer inline`` measures the
-recording written in the episode's own process (``EBAPF_RECORD_WRITER=inline``).
+recording written in the episode's own process (``EBAPF_RECORD_WRITER=inline``). ``--record-split`` (with
+either) splits the recorded episode's extra wall time another way, by leaving parts out (``record_split_ms``, ms an
+episode): ``episode``, the recorder writing into a channel that drops every message (the episode's own recording
+work); ``hand_over``, what pickling each message for the writer process adds; ``writer``, what the real writer
+process adds to that (the transport, its work on the other core as it slows the episode, the wait for the file at
+the end); ``end_wait``, the recorder's ``end`` alone (the final hand-over and the wait for the finished file).
 
 Every report carries ``machine``: the 1-minute load average when it started and ``python_loop_ms``, the time of a
 fixed pure-Python loop (200,000 additions, the fastest of 5), which moves with the machine's speed as the step does
@@ -51,6 +56,7 @@ import argparse
 import json
 import math
 import os
+import pickle
 import statistics
 import subprocess
 import sys
@@ -62,6 +68,7 @@ import numpy as np
 
 from ebapf_sim.controllers import controller_class, make_params
 from ebapf_sim.episode import PhaseTimer, run_episode
+from ebapf_sim.recording import channel as channel_mod
 from ebapf_sim.world import WorldError, WorldSpec, load_world, world_from_dict
 
 PARTS = ("physics", "sensing", "mapping", "field", "control")
@@ -247,6 +254,72 @@ def record_parts(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]
     return {name: round(statistics.median(parts.get(name, [0.0])), 1) for name in names}
 
 
+class _Dropping(channel_mod._Channel):
+    """A channel that takes every message and writes nothing (``record_split``): to the recorder, a writer that is
+    done at once. With ``pickled`` each message is first pickled as for the writer process."""
+
+    def __init__(self, pickled: bool):
+        super().__init__()
+        self.pickled = pickled
+
+    def _put(self, method: str, args: tuple) -> None:
+        if self.pickled:
+            buffers: list[pickle.PickleBuffer] = []
+            pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
+            for b in buffers:
+                b.raw()
+        if method == "close":
+            self.replies.put("closed", args[0], None)
+
+
+def record_split(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]:
+    """Where the recorded episode's extra wall time goes, found by leaving parts out (ms an episode, each the
+    median of ``repeats`` recorded runs, each right after an unrecorded one, the variants in turn):
+
+    - ``episode``: the recorder with a channel that drops every message: the episode's own recording work (the
+      step records, the buffering, the field images, the batches' assembly, the recorder's begin and end);
+    - ``hand_over``: the same with every message pickled as for the writer process, minus ``episode``;
+    - ``writer``: the real writer process, minus both: the messages' transport, the writer's work on the other
+      core as it slows the episode, and the wait for the file to be finished at the end (``end_wait``, measured
+      alone: the recorder's ``end``).
+    Only for the writer process (``EBAPF_RECORD_WRITER`` unset or ``process``)."""
+    from ebapf_sim.recording import RerunRecorder
+
+    ch = channel_mod
+    real = ch.channel()
+    if not isinstance(real, ch.ProcessChannel):
+        raise SystemExit("--record-split: only for the writer process (EBAPF_RECORD_WRITER=process)")
+    variants = {"dropped": _Dropping(False), "pickled": _Dropping(True), "writer": real}
+    extra: dict[str, list[float]] = {v: [] for v in variants}
+    ends: list[float] = []
+    original_end = RerunRecorder.end
+
+    def timed_end(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original_end(self, *args, **kwargs)
+        finally:
+            if self._channel is real:
+                ends.append(time.perf_counter() - t0)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        RerunRecorder.end = timed_end
+        try:
+            for k in range(repeats):
+                for name in (variants if k % 2 == 0 else list(variants)[::-1]):
+                    ch._current["process"] = variants[name]
+                    plain = run_timed(world, steps)[1]
+                    rec = run_timed(world, steps, recorder=RerunRecorder(Path(tmp) / f"split{k}.rrd"))[1]
+                    extra[name].append((rec - plain) * 1e3)
+        finally:
+            ch._current["process"] = real
+            RerunRecorder.end = original_end
+    med = {name: statistics.median(v) for name, v in extra.items()}
+    return {"episode": round(med["dropped"], 1), "hand_over": round(med["pickled"] - med["dropped"], 1),
+            "writer": round(med["writer"] - med["pickled"], 1), "end_wait": round(statistics.median(ends) * 1e3, 1),
+            "total": round(med["writer"], 1)}
+
+
 def _cpu_s(pid: int) -> float:
     """User + system CPU time (s) of a process so far (Linux; NaN elsewhere)."""
     try:
@@ -357,6 +430,8 @@ def main() -> None:
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
     ap.add_argument("--record-only", action="store_true", help="measure only the recording's cost")
     ap.add_argument("--record-parts", action="store_true", help="with --record(-only): where its time goes")
+    ap.add_argument("--record-split", action="store_true",
+                    help="with --record(-only): its extra time split into the episode's, the hand-over's, the writer's")
     ap.add_argument("--writer", choices=("process", "inline"), default=None,
                     help="where recordings are written (default: EBAPF_RECORD_WRITER, else the writer process)")
     ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
@@ -378,12 +453,16 @@ def main() -> None:
                "machine": machine}
         if args.record_parts:
             out["record_parts_us"] = record_parts(small, args.steps, args.repeats)
+        if args.record_split:
+            out["record_split_ms"] = record_split(small, args.steps, args.repeats)
         print(json.dumps(out) if args.json else
               f"recording: recorded/unrecorded wall time {out['record_ratio']:.2f} "
               f"({out['record_ratio_range'][0]:.2f}-{out['record_ratio_range'][1]:.2f}; "
               f"+{out['record_us_per_step']:.0f} us a step), file {out['record_mb']:.1f} MB"
               + (", per step: " + ", ".join(f"{k} {v:.1f}" for k, v in out["record_parts_us"].items())
-                 if args.record_parts else "") + "\n" + _machine_line(machine))
+                 if args.record_parts else "")
+              + (", ms an episode: " + ", ".join(f"{k} {v:.1f}" for k, v in out["record_split_ms"].items())
+                 if args.record_split else "") + "\n" + _machine_line(machine))
         return
     big = clutter_world(100.0, 1250, rays=args.rays)
     small_runs = [run_timed(small, args.steps) for _ in range(args.repeats)]
@@ -412,6 +491,8 @@ def main() -> None:
         out.update(record_cost(small, args.steps, args.repeats))
         if args.record_parts:
             out["record_parts_us"] = record_parts(small, args.steps, args.repeats)
+        if args.record_split:
+            out["record_split_ms"] = record_split(small, args.steps, args.repeats)
     if args.first_run:
         out["first_run"] = first_run(args.repeats)
     if args.json:
