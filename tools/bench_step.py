@@ -56,7 +56,6 @@ import argparse
 import json
 import math
 import os
-import pickle
 import statistics
 import subprocess
 import sys
@@ -264,10 +263,7 @@ class _Dropping(channel_mod._Channel):
 
     def _put(self, method: str, args: tuple) -> None:
         if self.pickled:
-            buffers: list[pickle.PickleBuffer] = []
-            pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
-            for b in buffers:
-                b.raw()
+            channel_mod.pickled(method, args)
         if method == "close":
             self.replies.put("closed", args[0], None)
 
@@ -281,39 +277,36 @@ def record_split(world: WorldSpec, steps: int, repeats: int) -> dict[str, float]
     - ``hand_over``: the same with every message pickled as for the writer process, minus ``episode``;
     - ``writer``: the real writer process, minus both: the messages' transport, the writer's work on the other
       core as it slows the episode, and the wait for the file to be finished at the end (``end_wait``, measured
-      alone: the recorder's ``end``).
+      alone: the recorder's ``end`` with the real writer).
     Only for the writer process (``EBAPF_RECORD_WRITER`` unset or ``process``)."""
     from ebapf_sim.recording import RerunRecorder
 
-    ch = channel_mod
-    real = ch.channel()
-    if not isinstance(real, ch.ProcessChannel):
+    real = channel_mod.channel()
+    if not isinstance(real, channel_mod.ProcessChannel):
         raise SystemExit("--record-split: only for the writer process (EBAPF_RECORD_WRITER=process)")
     variants = {"dropped": _Dropping(False), "pickled": _Dropping(True), "writer": real}
     extra: dict[str, list[float]] = {v: [] for v in variants}
     ends: list[float] = []
-    original_end = RerunRecorder.end
 
-    def timed_end(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return original_end(self, *args, **kwargs)
-        finally:
-            if self._channel is real:
-                ends.append(time.perf_counter() - t0)
+    class EndTimed(RerunRecorder):  # the recorder's end, with the real writer
+        def end(self, *args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return super().end(*args, **kwargs)
+            finally:
+                if self._channel is real:
+                    ends.append(time.perf_counter() - t0)
 
     with tempfile.TemporaryDirectory() as tmp:
-        RerunRecorder.end = timed_end
         try:
             for k in range(repeats):
                 for name in (variants if k % 2 == 0 else list(variants)[::-1]):
-                    ch._current["process"] = variants[name]
+                    channel_mod._current["process"] = variants[name]  # the channel the next recorder takes
                     plain = run_timed(world, steps)[1]
-                    rec = run_timed(world, steps, recorder=RerunRecorder(Path(tmp) / f"split{k}.rrd"))[1]
+                    rec = run_timed(world, steps, recorder=EndTimed(Path(tmp) / f"split{k}.rrd"))[1]
                     extra[name].append((rec - plain) * 1e3)
         finally:
-            ch._current["process"] = real
-            RerunRecorder.end = original_end
+            channel_mod._current["process"] = real
     med = {name: statistics.median(v) for name, v in extra.items()}
     return {"episode": round(med["dropped"], 1), "hand_over": round(med["pickled"] - med["dropped"], 1),
             "writer": round(med["writer"] - med["pickled"], 1), "end_wait": round(statistics.median(ends) * 1e3, 1),

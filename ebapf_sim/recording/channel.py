@@ -36,7 +36,7 @@ from typing import Any
 
 from ebapf_sim.fileio import write_all_of
 
-__all__ = ["WRITER_ENV", "InlineChannel", "ProcessChannel", "channel", "read_frame", "write_frame"]
+__all__ = ["WRITER_ENV", "InlineChannel", "ProcessChannel", "channel", "pickled", "read_frame", "write_frame"]
 
 WRITER_ENV = "EBAPF_RECORD_WRITER"
 """``process`` (the default) or ``inline``: where recordings are written (see the module's doc)."""
@@ -201,9 +201,7 @@ class ProcessChannel(_Channel):
         return self.replies.ended is None
 
     def _put(self, method: str, args: tuple) -> None:
-        buffers: list[pickle.PickleBuffer] = []
-        data = pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
-        raw = [b.raw() for b in buffers]
+        data, raw = pickled(method, args)
         size = len(data) + sum(b.nbytes for b in raw)
         with self._cv:
             while self._pending > PENDING_MAX and self.replies.ended is None:
@@ -258,6 +256,14 @@ class ProcessChannel(_Channel):
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(timeout)
         self._reader.join(timeout)
+
+
+def pickled(method: str, args: tuple) -> tuple[bytes, list[memoryview]]:
+    """A message as the writer process gets it: its pickle (protocol 5) and its out-of-band buffers (the arrays'
+    own memory, not copied)."""
+    buffers: list[pickle.PickleBuffer] = []
+    data = pickle.dumps((method, args), protocol=5, buffer_callback=buffers.append)
+    return data, [b.raw() for b in buffers]
 
 
 def write_frame(fd: int, data: bytes, buffers: list | tuple = ()) -> None:
