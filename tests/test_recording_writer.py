@@ -91,6 +91,14 @@ def test_the_writer_process_runs_this_ebapf_sim_whatever_the_current_directory_h
     assert verify(out).returncode == 0 and len(read_recording(out).steps) > 0
 
 
+def _size(path: pathlib.Path) -> int:
+    """A file's size (0 while it does not exist)."""
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return 0
+
+
 def _running(pid: int) -> bool:
     """Whether a process runs (an exited orphan may stay a zombie until it is reaped)."""
     try:
@@ -146,7 +154,9 @@ def test_ctrl_c_at_the_terminal_reaches_the_episode_not_the_writer(tmp_path):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 60
-        while not out.exists():  # the recording is opened as the episode starts
+        # bytes in the file: the recording has begun (not the empty file the --record check makes and removes
+        # before the episode starts; a Ctrl-C then would stop the command before any recording)
+        while _size(out) == 0:
             assert proc.poll() is None and time.time() < deadline, "the episode did not start"
             time.sleep(0.02)
         time.sleep(0.5)  # the episode runs (u_trap takes about 5 s)

@@ -102,10 +102,10 @@ def _open_recorder(record: Path, world: str, controller: str, seed: int) -> tupl
 
     path = recording.default_record_path(world, controller, seed) if str(record) == "auto" else record
     try:
-        path = recording.check_record_path(path)
+        recorder = recording.RerunRecorder(path)  # checks the path first (recording.check_record_path)
     except recording.RecordingPathError as exc:
         raise BadInput(f"--record: {exc}") from None
-    return recording.RerunRecorder(path), path
+    return recorder, recorder.path
 
 
 _OUTCOMES = {"reached_goal": "[green]reached the goal[/]", "stalled": "[red]stalled at an equilibrium[/]",
