@@ -31,6 +31,17 @@ def test_run_by_name_with_overrides_and_summary():
     assert "equilibria" in r.stdout
 
 
+def test_the_summary_is_three_whole_lines_in_a_pipe(tmp_path):
+    """Output that is not a terminal is not wrapped at 80 columns: each line of the summary is one line."""
+    out = tmp_path / "r.rrd"
+    r = invoke("run", "paper_collinear", "--seed", "2", "--max-steps", "3000", "--record", str(out))
+    lines = r.stdout.splitlines()
+    assert r.exit_code == 0 and len(lines) == 4, r.stdout
+    assert lines[1].startswith("  steps ") and lines[1].endswith(" m)") and "× optimal" in lines[1]
+    assert lines[2].startswith("  contacts ") and lines[2].endswith(" s") and " wall " in lines[2]
+    assert lines[3] == f"  recording: {out}  (open it with: ebapf view {out})" and len(lines[3]) > 80
+
+
 def test_run_exits_zero_on_timeout():
     r = invoke("run", "paper_collinear", "--max-steps", "20", "--json")
     assert r.exit_code == 0

@@ -19,7 +19,7 @@ from ebapf_sim.limits import OPTIMAL_NOTE_VERTICES
 from ebapf_sim.world import WorldError, WorldSpec
 from ebapf_sim.world import open_world as open_world_file
 
-out = Console(highlight=False)
+out = Console(highlight=False, soft_wrap=True)  # a line printed is a line (a pipe is not wrapped at 80 columns)
 err = Console(stderr=True, highlight=False)
 
 DEFAULT_CONTROLLERS = "apf,ebapf"
