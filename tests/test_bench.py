@@ -113,6 +113,16 @@ def test_summary_medians_cover_successes_and_rates_cover_finished_episodes():
     assert summarize(rows) == [s]
 
 
+def test_a_fleets_rows_are_one_episode_and_rows_of_one_robot_are_each_their_own():
+    fleet = [_row(0, True, 12.0, 100, robot=0), _row(0, False, 3.0, 400, robot=1),
+             _row(1, True, 11.0, 90, robot=0), _row(1, True, 13.0, 120, robot=1)]
+    s = summarize(fleet)[0]
+    assert (s.episodes, s.successes, s.median_steps) == (2, 1, 120)  # seed 0 fails: robot 1 did not arrive
+    alone = [_row(0, True, 12.0, 100, robot=0), _row(0, False, 3.0, 50, robot=0)]  # two worlds, one name
+    s = summarize(alone)[0]
+    assert (s.episodes, s.successes, s.median_ratio) == (2, 1, pytest.approx(1.2))
+
+
 def test_summary_of_only_errors():
     s = summarize_group("w", "c", "{}", [_row(0, None, None, None, error="X: y")])
     assert (s.episodes, s.errors, s.success_rate, s.median_ratio, s.contact_share) == (0, 1, None, None, None)

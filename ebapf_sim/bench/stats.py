@@ -154,14 +154,22 @@ def summarize_group(world: str, controller: str, params: str, rows: Sequence[Map
 
 
 def episode_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """The rows with a fleet's per-robot rows (same world, controller, seed and params) merged into one
-    episode row: reached the goal if every robot did; contacts, equilibria, sources and path length
-    summed; steps the episode's (the last robot's); the smallest clearance; no optimal length."""
-    merged: dict[tuple, list[Mapping[str, Any]]] = {}
+    """The rows with a fleet's per-robot rows (same world, controller, seed and params, robots 0, 1, ...)
+    merged into one episode row: reached the goal if every robot did; contacts, equilibria, sources and
+    path length summed; steps the episode's (the last robot's); the smallest clearance; no optimal length.
+
+    Rows of the same key and the same robot are different episodes (two files holding the same episode,
+    or worlds a caller renamed to one name): each gets an episode of its own, never a fleet's merge."""
+    merged: dict[tuple, list[list[Mapping[str, Any]]]] = {}  # key -> its episodes, each a list of robots' rows
     for r in rows:
-        merged.setdefault((r.get("world"), r.get("controller"), r.get("seed"), r.get("params")), []).append(r)
+        episodes = merged.setdefault((r.get("world"), r.get("controller"), r.get("seed"), r.get("params")), [])
+        robot = int(r.get("robot") or 0)
+        home = next((e for e in episodes if all(int(x.get("robot") or 0) != robot for x in e)), None)
+        if home is None:
+            episodes.append(home := [])
+        home.append(r)
     out: list[Mapping[str, Any]] = []
-    for group in merged.values():
+    for group in (e for episodes in merged.values() for e in episodes):
         if len(group) == 1:
             out.append(group[0])
             continue
