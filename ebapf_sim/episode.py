@@ -136,6 +136,13 @@ class PhaseTimer:
         self.seconds[phase] += seconds
 
 
+def _check_seed(seed: Any) -> int:
+    """An episode seed: an integer >= 0 (:class:`ParamError` otherwise)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ParamError(f"seed: must be an integer >= 0 (got {seed!r})")
+    return int(seed)
+
+
 class _Agent:
     """One robot's share of an episode: its controller, task, sensor, map and tallies."""
 
@@ -166,9 +173,10 @@ class Episode:
 
     Args:
         world: the scenario.
-        controller: a registered controller name, or a Controller instance (then ``params`` only sets
-            :class:`SimParams` keys). In a ``[[robots]]`` world, the controller of every robot that does
-            not name its own (an instance only for a world of one robot).
+        controller: a registered controller name, or a Controller instance (then ``params`` may only set
+            :class:`SimParams` keys, and of the world's ``[controller]`` table only those apply). In a
+            ``[[robots]]`` world, the controller of every robot that does not name its own (an instance only
+            for a world of one robot).
         params: ``--set``-style overrides (strings or values) for the simulation and the controller,
             on top of the world's ``[controller]`` table (in a fleet of several controllers, each key
             goes to the controllers that have it).
@@ -200,7 +208,7 @@ class Episode:
             if len(specs) != 1:
                 raise ParamError(f"{world.source}: a controller instance (and the Gymnasium env) drives one robot; "
                                  f"this world has {len(specs)} ([[robots]]): give a controller name")
-            sim_p = sim_params(params)
+            sim_p = sim_params(params, world)
             controllers = [controller]
         if max_steps is not None:
             if int(max_steps) < 1:
@@ -210,7 +218,7 @@ class Episode:
         self.sim_params = sim_p.resolved(world)
         self.recorder = recorder
         self.timer = timer
-        self.seed = seed
+        self.seed = _check_seed(seed)
         sensor = None
         self.agents: list[_Agent] = []
         for k, (spec, ctrl) in enumerate(zip(specs, controllers, strict=True)):
@@ -248,12 +256,13 @@ class Episode:
     def reset(self, seed: int | None = None) -> Observation:
         """Start (or restart) the episode; return the first observation (robot 0's).
 
-        ``seed`` replaces the episode's seed; ``None`` keeps the one given at construction.
+        ``seed`` replaces the episode's seed, for this reset and the next ones; ``None`` keeps the current
+        one (the constructor's until a reset gives another). The same seed gives the same episode.
         """
         if self._started and not self._closed:
             self.close()
         if seed is not None:
-            self.seed = int(seed)
+            self.seed = _check_seed(seed)
         sp = self.sim_params
         children = np.random.SeedSequence(self.seed).spawn(2 * len(self.agents))
         self.sim = Simulation(self.world, dt=sp.dt_s, substeps=sp.substeps)
@@ -380,14 +389,21 @@ class Episode:
             return [None] * n
         if isinstance(command, Command):
             items: list = [command]
-        elif isinstance(command, list | tuple) and (n > 1 or not np.isscalar(command[0])):
-            items = list(command)
-        else:
-            items = list(np.asarray(command, dtype=float).reshape(-1, 2))
+        elif isinstance(command, list | tuple) and any(c is None or isinstance(c, Command) for c in command):
+            items = list(command)  # Commands (or None) per robot
+        else:  # one force, or one per robot
+            forces = np.asarray(command, dtype=float)
+            if n > 1 and forces.shape != (n, 2):
+                raise ValueError(f"command: expected {n} forces, an array of shape ({n}, 2), got one of shape "
+                                 f"{forces.shape}")
+            items = list(forces.reshape(-1, 2)) if forces.size and forces.shape[-1:] == (2,) else [forces]
         if len(items) != n:
             raise ValueError(f"command: expected {n} force(s), got {len(items)}")
-        return [c if c is None or isinstance(c, Command) else Command(force=np.asarray(c, dtype=float))
-                for c in items]
+        out = [c if c is None or isinstance(c, Command) else Command(force=np.asarray(c, dtype=float)) for c in items]
+        for c in out:
+            if c is not None and np.shape(c.force) != (2,):
+                raise ValueError(f"command: a force is (fx, fy) in N, got an array of shape {np.shape(c.force)}")
+        return out
 
     def _brake(self, agent: _Agent) -> np.ndarray:
         """The force that stops a finished robot within a step (clipped to its ``max_force`` by physics)."""
@@ -428,6 +444,8 @@ class Episode:
 
     def result(self) -> EpisodeResult:
         """The episode's result so far (final once it has terminated, been truncated or closed)."""
+        if not self._started:
+            raise RuntimeError("result() before reset(): the episode has not started")
         wall = self._wall if self._closed else time.perf_counter() - self._t0
         rows = [self._agent_result(a, wall) for a in self.agents]
         if not self.world.multi_robot:

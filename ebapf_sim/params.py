@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ebapf_sim.controllers import ParamError, controller_class, controller_names, make_params, param_names
-from ebapf_sim.controllers.registry import canonical_name, canonical_params
+from ebapf_sim.controllers.registry import canonical_name, canonical_params, param_hint
 from ebapf_sim.limits import LIMITS, check, describe
 from ebapf_sim.validate import require_positive
 from ebapf_sim.world import WorldSpec
@@ -213,9 +213,15 @@ def fleet_params(controllers: list[str], overrides: Mapping[str, Any] | None,
     return sim, [per_name[n][1] for n in controllers]
 
 
-def sim_params(overrides: Mapping[str, Any] | None) -> SimParams:
-    """The :class:`SimParams` part of ``overrides`` alone (keys of no simulation field are ignored)."""
-    sim, _ = split_params("apf", {k: v for k, v in (overrides or {}).items() if canonical_name(k) in SIM_KEYS})
+def sim_params(overrides: Mapping[str, Any] | None, world: WorldSpec | None = None) -> SimParams:
+    """The :class:`SimParams` of a controller that is not named (an instance): the world's ``[controller]``
+    table's simulation keys, then ``overrides``, which must all be simulation keys (a :class:`ParamError`
+    names the first that is not: an instance has its parameters already)."""
+    for key in overrides or {}:
+        if canonical_name(key) not in SIM_KEYS:
+            raise ParamError(f"{key}: not a simulation parameter{param_hint(key, SIM_KEYS)}; a controller "
+                             f"instance has its parameters already (make_controller(name, {{...}})), or give its name")
+    sim, _ = split_params("apf", overrides, world)  # (the table's controller keys are checked, then dropped)
     return sim
 
 

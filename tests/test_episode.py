@@ -204,6 +204,65 @@ def test_caller_supplies_the_force():
     assert ep.result().equilibria == 0
 
 
+def test_the_stepping_api_refuses_what_it_cannot_use(world_of):
+    """A wrong force, seed or order of calls is a clear error, not numpy's or an attribute's."""
+    from ebapf_sim import Command, Episode
+
+    ep = Episode(world_of("paper_collinear"), "apf", seed=0)
+    with pytest.raises(RuntimeError, match=r"result\(\) before reset\(\)"):
+        ep.result()
+    ep.reset()
+    for bad in [(1.0, 2.0, 3.0), [[1.0, 2.0, 3.0]], [], 5.0, [Command(force=np.zeros(3))]]:
+        with pytest.raises(ValueError, match=r"command: a force is \(fx, fy\) in N, got an array of shape"):
+            ep.step(bad)
+    assert ep.steps == 0
+    ep.step([1.0, 0.0])
+    ep.step(np.array([[1.0, 0.0]]))
+    assert ep.steps == 2
+    for seed in (-1, 1.5, True, "3"):
+        with pytest.raises(ParamError, match=r"seed: must be an integer >= 0"):
+            Episode(world_of("paper_collinear"), "apf", seed=seed)
+        with pytest.raises(ParamError, match=r"seed: must be an integer >= 0"):
+            ep.reset(seed=seed)
+    fleet = Episode(world_of("robots_swap"), "ebapf")
+    fleet.reset()
+    with pytest.raises(ValueError, match=r"expected 2 forces, an array of shape \(2, 2\), got one of shape \(4,\)"):
+        fleet.step(np.zeros(4))
+    fleet.step([None, (1.0, 0.0)])
+
+
+def test_reset_keeps_the_last_seed_it_was_given(world_of):
+    from ebapf_sim import Episode
+
+    ep = Episode(world_of("paper_collinear"), "ebapf", seed=0, max_steps=200)
+    runs = []
+    for seed in (5, None, 0):
+        ep.reset(seed=seed)
+        while not (out := ep.step()).terminated and not out.truncated:
+            pass
+        runs.append((ep.seed, ep.result().trajectory.tobytes()))
+    assert [r[0] for r in runs] == [5, 5, 0] and runs[0][1] == runs[1][1] != runs[2][1]
+
+
+def test_a_controller_instance_takes_simulation_parameters_only(world_of, tmp_path):
+    """Its own parameters were given when it was made: another key is an error, never dropped in silence;
+    the world's [controller] table sets the simulation's keys for it as for a named controller."""
+    from ebapf_sim import Episode, make_controller
+
+    w = world_of("paper_collinear")
+    for key in ("sigma_deg", "totally_bogus"):
+        with pytest.raises(ParamError, match=rf"{key}: not a simulation parameter.*make_controller"):
+            Episode(w, make_controller("ebapf"), params={key: 5})
+    assert Episode(w, make_controller("ebapf"), params={"dt_s": 0.04}).sim_params.dt_s == 0.04
+    f = tmp_path / "w.toml"
+    f.write_text('name = "w"\nbounds = [0, 0, 10, 10]\n[robot]\nstart = [1, 1]\n[goal]\nposition = [9, 9]\n'
+                 '[controller]\nsigma_deg = 12\ndt_s = 0.04\n')
+    from ebapf_sim.world import load_world
+
+    own = load_world(f)
+    assert Episode(own, make_controller("apf")).sim_params.dt_s == Episode(own, "apf").sim_params.dt_s == 0.04
+
+
 def test_robot_dependent_parameters_fail_before_anything_runs(world_of):
     from ebapf_sim import Episode
 
