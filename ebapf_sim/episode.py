@@ -206,8 +206,9 @@ class Episode:
             controllers: list[Controller] = [controller_class(n)(p) for n, p in zip(names, ctrl_ps, strict=True)]
         else:
             if len(specs) != 1:
-                raise ParamError(f"{world.source}: a controller instance (and the Gymnasium env) drives one robot; "
-                                 f"this world has {len(specs)} ([[robots]]): give a controller name")
+                raise ParamError(f"{world.source}: a controller instance, and the Gymnasium env, drive one robot; "
+                                 f"this world has {len(specs)} ([[robots]]): run it by controller name (Episode, "
+                                 f"run_episode, ebapf run)")
             sim_p = sim_params(params, world)
             controllers = [controller]
         if max_steps is not None:

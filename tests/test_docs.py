@@ -18,6 +18,16 @@ def test_every_parameter_is_documented_with_its_default():
             assert row in README, f"README lacks the row for {cls.__name__}.{name} (run tools/param_table.py)"
 
 
+def test_the_parameter_tables_are_the_generated_ones_verbatim():
+    """Not only every row: nothing stale or stray between them either (a leftover line once sat under apf's)."""
+    import subprocess
+    import sys
+
+    tables = subprocess.run([sys.executable, str(ROOT / "tools" / "param_table.py")], capture_output=True, text=True,
+                            check=True, cwd=ROOT).stdout.strip()
+    assert tables in README, "README's parameter tables differ from tools/param_table.py's output"
+
+
 def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     block = README.split("## Quick start", 1)[1].split("```", 2)[1]

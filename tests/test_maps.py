@@ -44,6 +44,14 @@ def rings_of(world) -> list[tuple]:
 # --- MovingAI: frames and exact polygons -----------------------------------------------------------------
 
 
+@pytest.mark.parametrize("path", [TINY, TINY_ROS])
+def test_load_world_on_a_grid_map_points_to_open_world(path):
+    e = error(load_world, path)
+    assert str(e) == f"{path}: file: a grid map, not a world file: open it with ebapf_sim.world.open_world " \
+                     "(or import_map, with the map's options)"
+    assert open_world(path).name.endswith("_pair0")
+
+
 def test_movingai_cells_and_frame():
     grid = read_grid_map(TINY)
     assert (grid.rows, grid.cols, grid.cell_m, grid.origin) == (8, 10, 1.0, (0.0, 0.0))

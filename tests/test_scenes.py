@@ -329,7 +329,7 @@ def test_the_gym_env_draws_the_movers_and_refuses_a_fleet(world_of):
     at = env.unwrapped.episode.sim.mover_positions()[0]
     assert tuple(img[raster.pixel(at)]) == MOVER
     env.close()
-    with pytest.raises(ParamError, match="drives one robot"):
+    with pytest.raises(ParamError, match="drive one robot"):
         gym.make("ebapf_sim/Nav-v0", world=world_of("robots_swap"))
 
 

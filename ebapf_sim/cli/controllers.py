@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rich.table import Table
 
-from ebapf_sim.cli.common import fmt, out
+from ebapf_sim.cli.common import fmt, print_table
 from ebapf_sim.controllers import PARAM_ALIASES, controller_class, controller_names, param_names
 
 
@@ -18,4 +18,4 @@ def controllers() -> None:
     for name, defaults in rows:
         for key in param_names(type(defaults)):
             table.add_row(name, key, fmt(getattr(defaults, key)), alias.get(key, ""))
-    out.print(table)
+    print_table(table)

@@ -25,6 +25,7 @@ from ebapf_sim.cli.common import (
     map_options,
     open_world,
     out,
+    print_table,
     write_failed,
 )
 from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable
@@ -57,7 +58,7 @@ def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Di
             continue
         table.add_row(f.name, w.name, f"{w.width:g} × {w.height:g}", str(len(w.obstacles)), str(len(w.movers)),
                       str(len(w.agents)))
-    out.print(table)
+    print_table(table)
     if invalid:
         raise typer.Exit(1)
 
