@@ -146,6 +146,11 @@ def test_compare_table_and_json(world_file):
     r = invoke("compare", world_file, "-c", "apf,ebapf", "--seeds", 2, *FAST)
     assert r.exit_code == 0, r.output
     assert "tiny-trap" in r.stdout and "0/2" in r.stdout
+    title, rows = r.stdout.splitlines()[0], [line.split()[0] for line in r.stdout.splitlines()[4:6]]
+    assert title.strip().endswith('· {"max_steps":300}') and rows == ["apf", "ebapf"]  # overrides all share: once
+    r = invoke("compare", world_file, "-c", "apf,ebapf", "--seeds", 1, *FAST, "--set", "sigma_deg=20")
+    assert [line.split()[0] + " " + line.split()[1] for line in r.stdout.splitlines()[4:6]] == [
+        "apf {\"max_steps\":300}", "ebapf {\"max_steps\":300,\"sigma_deg\":20.0}"], r.stdout
     r = invoke("compare", world_file, "-c", "apf,ebapf", "--seeds", 2, *FAST, "--json")
     doc = json.loads(r.stdout)
     assert [s["controller"] for s in doc["summary"]] == ["apf", "ebapf"]

@@ -119,13 +119,16 @@ def _open_shared_recording(record: Path, world: WorldSpec, seed0: int) -> tuple[
 def _compare_table(world: WorldSpec, optimal: float | None, seed0: int, seeds: int,
                    summaries: Sequence[GroupSummary]) -> Table:
     opt = f"optimal {optimal:.2f} m" if optimal else "no collision-free path"
-    table = Table(box=box.SIMPLE_HEAD, title=f"{world.name} · seeds {seed0}..{seed0 + seeds - 1} · {opt}",
+    shared = {s.params for s in summaries}  # the same overrides for every controller: said once, in the title
+    common = shared.pop() if len(shared) == 1 else "{}"
+    sets = "" if common == "{}" else f" · {common}"
+    table = Table(box=box.SIMPLE_HEAD, title=f"{world.name} · seeds {seed0}..{seed0 + seeds - 1} · {opt}{sets}",
                   caption="path, × optimal and steps: medians over the episodes that reached the goal; "
                           "contacts, equilibria, sources: means per episode")
     for col in ("controller", "success", "path (m)", "× optimal", "steps", "contacts", "equilibria", "sources"):
         table.add_column(col, justify="left" if col == "controller" else "right")
     for s in summaries:
-        label = s.controller if s.params == "{}" else f"{s.controller} {s.params}"
+        label = s.controller if s.params in ("{}", common) else f"{s.controller} {s.params}"
         table.add_row(label, _success(s), num(s.median_path_m), num(s.median_ratio), num(s.median_steps, ".0f"),
                       num(s.mean_contacts), num(s.mean_equilibria), num(s.mean_sources))
     return table
