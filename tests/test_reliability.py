@@ -556,6 +556,26 @@ def test_view_refuses_what_is_not_a_recording(tmp_path, content, fragment):
     one_line(cli("view", str(path)), 2, fragment)
 
 
+def test_view_refuses_a_directory_and_what_is_not_a_file(tmp_path):
+    one_line(cli("view", str(tmp_path)), 2, f"{tmp_path}: is a directory, not a recording")
+    one_line(cli("view", str(tmp_path / "none.rrd")), 2, "none.rrd: no such recording")
+
+
+@pytest.mark.parametrize("command", [["run", "paper_collinear", "-c", "apf"],
+                                     ["compare", "paper_collinear", "-c", "apf", "--seeds", "1"]])
+def test_record_overwrites_a_recording_or_an_empty_file_and_nothing_else(tmp_path, command):
+    mine = tmp_path / "mine.rrd"
+    mine.write_text("my notes, not a recording\n")
+    one_line(cli(*command, "--set", "max_steps=20", "--record", str(mine)), 2,
+             f"--record: {mine}: exists and is not a Rerun recording; not overwritten")
+    assert mine.read_text() == "my notes, not a recording\n"
+    again = tmp_path / "again.rrd"
+    again.touch()
+    for _ in range(2):  # empty, then a recording: both overwritten
+        assert cli(*command, "--set", "max_steps=20", "--record", str(again)).exit_code == 0
+        assert again.read_bytes()[:4] == b"RRF2"
+
+
 def test_a_real_recording_passes_the_view_check(tmp_path):
     from ebapf_sim.cli.view import RRD_MAGIC
 

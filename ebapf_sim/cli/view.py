@@ -11,16 +11,16 @@ from typing import Annotated
 import typer
 
 from ebapf_sim.cli.common import err, fail, interrupted
-
-RRD_MAGIC = b"RRF2"
-"""The first bytes of every ``.rrd`` file rerun-sdk 0.41 writes."""
+from ebapf_sim.recording.recorder import RRD_MAGIC
 
 
 def view(rrd: Annotated[Path, typer.Argument(help="A .rrd recording.")],
          web: Annotated[bool, typer.Option(help="Serve the web viewer on 127.0.0.1 instead.")] = False) -> None:
     """Open a recording in the Rerun viewer (or serve it to a browser)."""
+    if rrd.is_dir():
+        raise fail(f"{rrd}: is a directory, not a recording")
     if not rrd.is_file():
-        raise fail(f"{rrd}: no such recording")
+        raise fail(f"{rrd}: no such recording" if not rrd.exists() else f"{rrd}: not a file, not a recording")
     try:
         with rrd.open("rb") as f:
             head = f.read(len(RRD_MAGIC))

@@ -62,6 +62,10 @@ class RecordingPathError(UnwritablePathError):
     """A ``--record`` path that cannot be written (the message is one line naming the path)."""
 
 
+RRD_MAGIC = b"RRF2"
+"""The first bytes of every ``.rrd`` file rerun-sdk 0.41 writes."""
+
+
 def check_record_path(path: str | os.PathLike) -> Path:
     """Validate a recording path before an episode starts.
 
@@ -72,8 +76,9 @@ def check_record_path(path: str | os.PathLike) -> Path:
         The path as a :class:`~pathlib.Path`.
 
     Raises:
-        RecordingPathError: the path cannot be written (see :func:`~ebapf_sim.fileio.check_writable`)
-            or does not end in ``.rrd``.
+        RecordingPathError: the path cannot be written (see :func:`~ebapf_sim.fileio.check_writable`),
+            does not end in ``.rrd``, or names a file that is not a recording (a recording, or an empty
+            file, is overwritten; anything else is the user's and stays).
     """
     try:
         p = check_writable(Path(path).expanduser())
@@ -81,6 +86,13 @@ def check_record_path(path: str | os.PathLike) -> Path:
         raise RecordingPathError(str(exc)) from None
     if p.suffix != ".rrd":
         raise RecordingPathError(f"{p}: a recording path must end in .rrd")
+    head = b""
+    with contextlib.suppress(OSError):  # (a file that cannot be read was judged writable: it is overwritten)
+        with p.open("rb") as f:
+            head = f.read(len(RRD_MAGIC))
+    if head and head != RRD_MAGIC:
+        raise RecordingPathError(f"{p}: exists and is not a Rerun recording; not overwritten (remove it or "
+                                 f"record to another path)")
     return p
 
 
