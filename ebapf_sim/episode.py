@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ebapf_sim.controllers import ParamError, controller_class
+from ebapf_sim.controllers import ParamError, controller_class, controller_names
 from ebapf_sim.geometry import xy
 from ebapf_sim.grid import OccupancyGrid
 from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
@@ -615,6 +615,19 @@ def check_params(world: WorldSpec, controller: str, params: Mapping[str, Any] | 
         split_params(names[0], params, world)
     else:
         fleet_params(names, params, world)
+
+
+def check_world_params(world: WorldSpec) -> None:
+    """Raise :class:`ParamError` if the world's own parameters (its ``[controller]`` table, with its robot)
+    fail a check that an episode of a registered controller makes before it runs: a value out of its range,
+    a key no controller has, a step too long for the robot. Each key is judged by the controllers that have it;
+    the message names the world file."""
+    for name in controller_names():
+        try:
+            Episode(world, name)
+        except ParamError as exc:
+            text = str(exc)
+            raise ParamError(text if text.startswith(str(world.source)) else f"{world.source}: {text}") from None
 
 
 def _params_of(ctrl: Controller) -> dict[str, Any]:

@@ -538,6 +538,23 @@ def test_seed_names_its_flag():
     assert r.exit_code == 2 and "'--seed'" in r.output and "Traceback" not in r.output
 
 
+@pytest.mark.parametrize(("line", "fragment"), [
+    ("kv = -1", "controller.kv: must be a finite number > 0 (got -1.0)"),
+    ("foo = 1", "controller.foo: unknown parameter"),
+    ('vanish = "bogus"', "controller.vanish: must be one of spawn, influence, literal"),
+    ("max_steps = 1e9", "controller.max_steps: must be 0 or an integer in [1, 10,000,000]"),
+    ("dt_s = 1.0", "dt_s/substeps too large"),
+])
+def test_worlds_validate_and_list_judge_the_controller_table_as_run_does(tmp_path, line, fragment):
+    f = tmp_path / "w.toml"
+    f.write_text(f'name = "t"\nbounds = [0, 0, 10, 10]\n[robot]\nstart = [1, 1]\n[goal]\nposition = [9, 9]\n'
+                 f'[controller]\n{line}\n')
+    one_line(cli("worlds", "validate", str(f)), 2, f"{f}: {fragment}")
+    one_line(cli("run", str(f)), 2, fragment)
+    r = cli("worlds", "list", "--dir", str(tmp_path))
+    assert r.exit_code == 1 and "invalid" in r.stdout
+
+
 def test_worlds_list_exits_1_with_an_invalid_file(tmp_path):
     (tmp_path / "good.toml").write_text((WORLDS / "u_trap.toml").read_text())
     (tmp_path / "bad.toml").write_text('name = "x"\n')

@@ -28,6 +28,7 @@ from ebapf_sim.cli.common import (
     print_table,
     write_failed,
 )
+from ebapf_sim.controllers import ParamError
 from ebapf_sim.fileio import OutputWriteError, UnwritablePathError, check_writable
 from ebapf_sim.limits import LimitError
 from ebapf_sim.limits import check as check_limit
@@ -47,11 +48,14 @@ def worlds_list(directory: Annotated[Path | None, typer.Option("--dir", help="Di
     table = Table()
     for col in ("file", "name", "size (m)", "obstacles", "movers", "robots"):
         table.add_column(col, no_wrap=True)
+    from ebapf_sim.episode import check_world_params
+
     invalid = 0
     for f in sorted(d.glob("*.toml")):
         try:
             w = load_world(f)
-        except WorldError as exc:
+            check_world_params(w)
+        except (WorldError, ParamError) as exc:
             table.add_row(f.name, "[red]invalid[/]", "", "", "", "")
             err.print(f"error: {exc}", markup=False, soft_wrap=True)
             invalid += 1
@@ -86,11 +90,14 @@ def worlds_show(world: Annotated[str, typer.Argument(help="World file or name.")
 @app.command("validate")
 def worlds_validate(files: Annotated[list[str], typer.Argument(help="World files to check.")]) -> None:
     """Check world files; exit 2 if any is invalid (one line per bad file)."""
+    from ebapf_sim.episode import check_world_params
+
     bad = 0
     for f in files:
         try:
             w = open_world(f)
-        except BadInput as exc:
+            check_world_params(w)
+        except (BadInput, ParamError) as exc:
             err.print(f"error: {exc}", markup=False, soft_wrap=True)
             bad += 1
             continue

@@ -87,9 +87,9 @@ def check_record_path(path: str | os.PathLike) -> Path:
     if p.suffix != ".rrd":
         raise RecordingPathError(f"{p}: a recording path must end in .rrd")
     head = b""
-    with contextlib.suppress(OSError):  # (a file that cannot be read was judged writable: it is overwritten)
-        with p.open("rb") as f:
-            head = f.read(len(RRD_MAGIC))
+    # (a file that cannot be read was judged writable: it is overwritten)
+    with contextlib.suppress(OSError), p.open("rb") as f:
+        head = f.read(len(RRD_MAGIC))
     if head and head != RRD_MAGIC:
         raise RecordingPathError(f"{p}: exists and is not a Rerun recording; not overwritten (remove it or "
                                  f"record to another path)")
