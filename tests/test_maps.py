@@ -316,12 +316,14 @@ YAML = TINY_ROS.read_text()
     (("resolution: 0.5", "resolution: nan"), "resolution", "expected a number"),
     (("[-1.0, -2.0, 0.0]", "[-1.0, -2.0]"), "origin", "expected [x, y, yaw] (3 numbers)"),
     (("[-1.0, -2.0, 0.0]", "[-1.0, -2.0, 0.5]"), "origin", "yaw must be 0"),
+    (("[-1.0, -2.0, 0.0]", "[1e300, -2.0, 0.0]"), "origin", "x must be in [-1,000,000, 1,000,000] m (got 1e+300)"),
     (("negate: 0", "negate: 2"), "negate", "expected 0 or 1, got '2'"),
     (("free_thresh: 0.196", "free_thresh: 1.5"), "free_thresh", "must be in [0, 1]"),
     (("free_thresh: 0.196", "free_thresh: 0.7"), "free_thresh", "must be <= occupied_thresh (0.65)"),
     (("negate: 0\n", "negate: 0\nmode: raw\n"), "mode", "expected 'trinary' or 'scale', got 'raw'"),
     (("image: tiny.pgm", "image: nothere.pgm"), "image", "nothere.pgm: no such file"),
     (("image: tiny.pgm", "image: ''"), "image", "empty file name"),
+    (("image: tiny.pgm", "image: ."), "image", "is a directory, not an image"),
 ])
 def test_bad_ros_yaml(tmp_path, change, key, fragment):
     shutil.copy(FIXTURES / "tiny.pgm", tmp_path)

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ebapf_sim.limits import LIMITS, describe
 from ebapf_sim.validate import did_you_mean
 from ebapf_sim.world.loader import read_text
 from ebapf_sim.world.spec import WorldError
@@ -376,6 +377,9 @@ def _yaml_origin(source: str, keys: dict) -> tuple[float, float]:
     if len(values) != 3 or any(v is None for v in values):
         raise WorldError(source, "origin", f"expected [x, y, yaw] (3 numbers), got {_show(text)}")
     x, y, yaw = values
+    for name, v in (("x", x), ("y", y)):
+        if not LIMITS["bounds"].accepts(v):
+            raise WorldError(source, "origin", f"{name} {describe('bounds')} (got {v:g})")
     if yaw != 0.0:
         raise WorldError(source, "origin", f"yaw must be 0 (a rotated map has no axis-aligned bounds), got {yaw:g}")
     return (x + 0.0, y + 0.0)
@@ -386,6 +390,8 @@ def _occupancy(source: str, image: Path, *, negate: bool) -> np.ndarray:
     from PIL import Image, UnidentifiedImageError
 
     name = str(image)
+    if image.is_dir():
+        raise WorldError(source, "image", f"{name}: is a directory, not an image")
     if not image.is_file():
         raise WorldError(source, "image", f"{name}: no such file")
     try:
