@@ -60,6 +60,8 @@ def check_writable(path: str | os.PathLike) -> Path:
         raise UnwritablePathError(f"{p}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UnwritablePathError(f"{p}: directory {parent} is not writable")
+    if p.exists() and not p.is_file():  # opening a FIFO for writing would wait for a reader
+        raise UnwritablePathError(f"{p}: not a regular file (a FIFO, a device or a socket), expected a file path")
     if p.exists() and not os.access(p, os.W_OK):
         raise UnwritablePathError(f"{p}: file is not writable")
     _probe(p)

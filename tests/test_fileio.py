@@ -45,6 +45,19 @@ def test_each_unwritable_path_names_its_reason(tmp_path, monkeypatch):
     assert isinstance(UnwritablePathError("x"), ValueError)
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_is_neither_an_output_nor_a_world_and_nothing_waits_for_it(tmp_path):
+    """Opening a FIFO waits for the other end: refused at once, on both sides."""
+    from ebapf_sim.world import WorldError, load_world
+
+    fifo = tmp_path / "f.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(UnwritablePathError, match=r"f\.toml: not a regular file \(a FIFO"):
+        check_writable(fifo)
+    with pytest.raises(WorldError, match=r"f\.toml: file: not a regular file \(a FIFO"):
+        load_world(fifo)
+
+
 def test_write_all_of_writes_every_part_in_order_however_little_each_call_takes(tmp_path, monkeypatch):
     """Calls that take 1-3 bytes (across the parts' boundaries), empty parts, more parts than one writev takes;
     and a call that makes no progress is a full device."""

@@ -93,6 +93,8 @@ def read_text(source: str) -> str:
         raise WorldError(source, "file", "is a directory")
     if not file.exists():
         raise WorldError(source, "file", "no such file")
+    if not file.is_file():  # a FIFO would wait for a writer, a device may never end
+        raise WorldError(source, "file", "not a regular file (a FIFO, a device or a socket)")
     try:
         size = file.stat().st_size
         if size > LIMITS["file.bytes"].hi:
