@@ -90,6 +90,16 @@ def test_import_bad_map_file_writes_nothing(tmp_path):
     assert_bad(r, "file: not a map file (expected one of .map, .yaml, .yml)")
 
 
+def test_import_into_a_new_directory_its_parent_cannot_take_is_bad_input(tmp_path, monkeypatch):
+    from tests.test_fileio import refuse_writes_to
+
+    (tmp_path / "ro").mkdir()
+    refuse_writes_to(monkeypatch, tmp_path / "ro")
+    r = invoke("worlds", "import", MAZE, "--out", tmp_path / "ro" / "sub", "--pairs", "2")
+    assert_bad(r, f"--out: {tmp_path / 'ro' / 'sub'}: directory {tmp_path / 'ro'} is not writable")
+    assert not (tmp_path / "ro" / "sub").exists()
+
+
 def test_import_does_not_overwrite_without_force(tmp_path):
     out = tmp_path / "w.toml"
     out.write_text("keep")

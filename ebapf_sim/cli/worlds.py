@@ -170,6 +170,8 @@ def worlds_import(
                 raise BadInput(f"--out: {out_path} exists and is not a directory")
             if not out_path.parent.is_dir():
                 raise BadInput(f"--out: directory {out_path.parent} does not exist")
+            if not out_path.exists():  # the directory will be made: its parent must take it
+                check_writable(out_path)
         else:
             if (pairs or 1) > 1:
                 raise BadInput(f"--out: --pairs {pairs} writes {pairs} files: give a directory, not {out_path}")
