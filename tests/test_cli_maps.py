@@ -125,7 +125,9 @@ def test_run_loads_a_map_directly():
 
 @pytest.mark.parametrize(("args", "fragment"), [
     ([TINY, "--start", "0.5,0.5", "--goal", "99,1"], "goal: goal (99, 1) is outside the map (0, 0, 10, 8)"),
-    ([WORLDS / "paper_collinear.toml", "--radius-m", "0.3"], "radius_m: only for grid maps"),
+    ([WORLDS / "paper_collinear.toml", "--radius-m", "0.3"],
+     f"--radius-m: only for grid maps (.map, .yaml, .yml); {WORLDS / 'paper_collinear.toml'} is a world file"),
+    (["paper_collinear", "--scen", "x.scen", "--index", "0"], "--scen: only for grid maps"),
     ([TINY, "--start", "a,b", "--goal", "1,1"], "--start: expected X,Y in metres, got 'a,b'"),
 ])
 def test_run_bad_map_input(args, fragment):

@@ -16,7 +16,7 @@ from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import controller_class
 from ebapf_sim.fileio import WRITE_FAILURE_EXIT
 from ebapf_sim.limits import OPTIMAL_NOTE_VERTICES
-from ebapf_sim.world import WorldError, WorldSpec
+from ebapf_sim.world import MAP_SUFFIXES, WorldError, WorldSpec, is_map_file
 from ebapf_sim.world import open_world as open_world_file
 
 out = Console(highlight=False, soft_wrap=True)  # a line printed is a line (a pipe is not wrapped at 80 columns)
@@ -123,7 +123,12 @@ def open_world(spec: str, **map_opts: Any) -> WorldSpec:
     """A world given as a path or a name (:func:`ebapf_sim.catalog.find_world`): a world file, or a grid map
     imported with ``map_opts`` (:func:`ebapf_sim.world.open_world`); a bad one is :class:`BadInput`."""
     try:
-        return open_world_file(find_world(spec), **map_opts)
+        path = find_world(spec)
+        given = [k for k, v in map_opts.items() if v is not None]
+        if given and not is_map_file(path):  # named as the flag the user typed
+            raise BadInput(f"--{given[0].replace('_', '-')}: only for grid maps ({', '.join(MAP_SUFFIXES)}); "
+                           f"{path} is a world file")
+        return open_world_file(path, **map_opts)
     except WorldError as exc:
         raise BadInput(str(exc)) from None
 
