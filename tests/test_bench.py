@@ -6,7 +6,9 @@ import csv
 import json
 import multiprocessing
 import os
+import stat
 import time
+from pathlib import Path
 
 import pytest
 
@@ -319,17 +321,125 @@ def test_check_out_path(tmp_path):
     out = tmp_path / "r.csv"
     bench.check_out_path(out, resume=False, force=False)
     out.write_text("x\n")
-    with pytest.raises(bench.BenchError, match="--resume"):
-        bench.check_out_path(out, resume=False, force=False)
-    with pytest.raises(bench.BenchError, match="not the result file of a sweep"):  # "x" is no result header
-        bench.check_out_path(out, resume=True, force=False)
+    for resume in (False, True):  # "x" is no result header: not called results, with or without --resume
+        with pytest.raises(bench.BenchError, match=r"not the result file of a sweep \(its header is 'x'\); "
+                                                   "not overwritten: give another --out, or --force"):
+            bench.check_out_path(out, resume=resume, force=False)
     out.write_text(",".join(bench.ROW_FIELDS) + "\n")
+    with pytest.raises(bench.BenchError, match="r.csv already holds results; continue it with --resume"):
+        bench.check_out_path(out, resume=False, force=False)
     bench.check_out_path(out, resume=True, force=False)
     bench.check_out_path(out, resume=False, force=True)
+    out.unlink()
+    bench.jsonl_path(out).write_text('{"a": 1}\n')  # the .jsonl name is someone else's file
+    with pytest.raises(bench.BenchError, match=r"r.jsonl \(its JSON Lines file\) exists and holds no results; "
+                                               "not overwritten"):
+        bench.check_out_path(out, resume=False, force=False)
+    bench.jsonl_path(out).write_text('{"world": "w", "controller": "apf", "seed": 0}\n')
+    with pytest.raises(bench.BenchError, match="r.jsonl already holds results; continue it with --resume"):
+        bench.check_out_path(out, resume=False, force=False)
+    bench.jsonl_path(out).unlink()
     with pytest.raises(bench.BenchError, match="missing does not exist"):
         bench.check_out_path(tmp_path / "missing" / "r.csv", resume=False, force=False)
     with pytest.raises(bench.BenchError, match="name the .csv"):
         bench.check_out_path(tmp_path / "r.jsonl", resume=False, force=False)
+
+
+REPO = Path(__file__).resolve().parent.parent
+OLD_HEADERS = [  # what earlier versions wrote (the repository's results/*.csv hold both)
+    "world,controller,seed,reached_goal,outcome,steps,sim_time_s,path_length_m,optimal_length_m,collisions,"
+    "min_clearance_m,equilibria,sources_injected,wall_time_s,params,error",
+    "world,controller,seed,reached_goal,outcome,steps,max_steps,sim_time_s,path_length_m,optimal_length_m,collisions,"
+    "min_clearance_m,equilibria,sources_injected,wall_time_s,params,error",
+]
+
+
+def _swapped(fields, a, b):
+    fields = list(fields)
+    i, j = fields.index(a), fields.index(b)
+    fields[i], fields[j] = fields[j], fields[i]
+    return fields
+
+
+def _first_line(path):
+    with path.open() as f:
+        return f.readline().rstrip("\n")
+
+
+@pytest.mark.parametrize("header", [",".join(bench.ROW_FIELDS), *OLD_HEADERS,
+                                    *sorted({_first_line(p) for p in (REPO / "results").glob("*.csv")})])
+def test_check_csv_header_accepts_the_headers_this_tool_wrote(tmp_path, header):
+    out = tmp_path / "r.csv"
+    out.write_text(header + "\n")
+    bench.check_csv_header(out)
+
+
+@pytest.mark.parametrize(("fields", "fragment"), [
+    ([k for k in bench.ROW_FIELDS if k != "error"], "its header has no error column"),
+    ([k for k in bench.ROW_FIELDS if k not in ("error", "steps")], "its header has no steps, error columns"),
+    (_swapped(bench.ROW_FIELDS, "seed", "steps"), "its header has the result columns in another order"),
+    (_swapped(OLD_HEADERS[0].split(","), "seed", "steps"), "its header has the result columns in another order"),
+    ([*bench.ROW_FIELDS, "note"], "its header has 'note': not a result column"),
+    ([*bench.ROW_FIELDS, "seed"], "its header repeats a column"),
+    ([k for k in bench.ROW_FIELDS if k != "max_steps"], "its header has no max_steps column"),  # never written
+    ([*OLD_HEADERS[0].split(",")[:3], "robot", *OLD_HEADERS[0].split(",")[3:]],
+     "its header mixes the columns of different versions"),
+])
+def test_resume_refuses_a_header_with_a_column_missing_added_or_moved(tmp_path, fields, fragment):
+    out = tmp_path / "r.csv"
+    row = bench.run_serial(bench.plan_tasks([tiny_world()], ["apf"], [0], [FAST], optimal=False))[0]
+    with out.open("w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows([fields, ["" if row.get(k) is None else row[k] for k in fields]])
+    before = out.read_bytes()
+    with pytest.raises(bench.BenchError, match=rf"--out {out}: not the result file of a sweep \({fragment}\); "
+                                               "not overwritten"):
+        bench.check_out_path(out, resume=True, force=False)
+    tasks = bench.plan_tasks([tiny_world()], ["apf"], [0, 1], [FAST], optimal=False)
+    with pytest.raises(bench.BenchError, match=fragment):
+        bench.run_sweep(tasks, out, resume=True)
+    assert out.read_bytes() == before and not bench.jsonl_path(out).exists()
+
+
+def test_resume_refuses_a_json_lines_file_that_holds_no_results(tmp_path):
+    """A resume rewrites the .jsonl beside --out: one that is not a sweep's is refused, left as it is."""
+    out = tmp_path / "r.csv"
+    bench.jsonl_path(out).write_text('{"my": "notes"}\n')
+    with pytest.raises(bench.BenchError, match=r"r\.jsonl \(its JSON Lines file\) holds no results; not resumed"):
+        bench.check_out_path(out, resume=True, force=False)
+    assert bench.jsonl_path(out).read_text() == '{"my": "notes"}\n' and not out.exists()
+
+
+def test_write_atomic_keeps_the_mode_of_the_file_it_replaces(tmp_path):
+    path = tmp_path / "w.txt"
+    path.write_text("old")
+    path.chmod(0o640)
+    bench.write_atomic(path, "new")
+    assert path.read_text() == "new" and stat.S_IMODE(path.stat().st_mode) == 0o640
+    path.chmod(0o664)
+    bench.write_atomic(path, "newer")
+    assert stat.S_IMODE(path.stat().st_mode) == 0o664
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027, 0o002])
+def test_write_atomic_gives_a_new_file_the_umask_mode(tmp_path, mask):
+    old = os.umask(mask)
+    try:
+        bench.write_atomic(tmp_path / "new.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "new.txt").stat().st_mode) == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir()] == ["new.txt"]  # no temporary file left
+
+
+def test_resume_keeps_the_result_files_modes(tmp_path):
+    out = tmp_path / "r.csv"
+    tasks = bench.plan_tasks([tiny_world()], ["apf"], [0, 1], [FAST], optimal=False)
+    bench.run_sweep(tasks[:1], out)
+    out.chmod(0o644)
+    bench.jsonl_path(out).chmod(0o640)
+    bench.run_sweep(tasks, out, resume=True)
+    assert len(bench.read_rows(out)) == 2
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644 and stat.S_IMODE(bench.jsonl_path(out).stat().st_mode) == 0o640
 
 
 def test_plot_summary(tmp_path):
@@ -337,8 +447,42 @@ def test_plot_summary(tmp_path):
     rows = [_row(0, True, 12.0, 100), _row(1, False, 3.0, 50)]
     rows += [dict(r, controller="d") for r in rows]
     path = tmp_path / "p.png"
-    bench.plot_summary(summarize(rows), path)
+    assert bench.plot_summary(summarize(rows), path) == path
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert bench.plot_summary(summarize(rows), tmp_path / "bare") == tmp_path / "bare.png"  # as matplotlib names it
+    assert (tmp_path / "bare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not (tmp_path / "bare").exists()
+    assert bench.plot_summary(summarize(rows), tmp_path / "p.svg") == tmp_path / "p.svg"
+    assert b"<svg" in (tmp_path / "p.svg").read_bytes()[:400]
+
+
+def test_check_plot_path(tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "r.csv"
+    assert bench.check_plot_path(tmp_path / "p.png", out=out) == tmp_path / "p.png"
+    assert bench.check_plot_path(tmp_path / "p.PDF", out=out) == tmp_path / "p.PDF"
+    assert bench.check_plot_path(tmp_path / "q", out=out) == tmp_path / "q.png"  # the file written
+    for name in ("p.txt", "p.jsonl", "p.csv"):
+        with pytest.raises(bench.BenchError, match=rf"--plot .*{name}: matplotlib cannot write \.{name[2:]} files "
+                                                   r"\(supported formats: .*pdf, .*png, .*svg"):
+            bench.check_plot_path(tmp_path / name, out=out)
+    (tmp_path / "q.png").mkdir()
+    with pytest.raises(bench.BenchError, match="--plot: .*q.png: is a directory"):
+        bench.check_plot_path(tmp_path / "q", out=out)
+    with pytest.raises(bench.BenchError, match="directory .*missing does not exist"):
+        bench.check_plot_path(tmp_path / "missing" / "p.png", out=out)
+    res = tmp_path / "res.png"
+    with pytest.raises(bench.BenchError, match=r"--plot .*res.png: the same file as --out .*res.png; the plot would "
+                                               r"overwrite the results \(give another --plot\)"):
+        bench.check_plot_path(tmp_path / "sub" / ".." / "res.png", out=res)
+    with pytest.raises(bench.BenchError, match="the same file as .*r.jsonl, the JSON Lines file of --out"):
+        bench.check_plot_path(tmp_path / "r.jsonl", out=out)
+    out.write_text("results")
+    os.link(out, tmp_path / "hard.png")
+    (tmp_path / "soft.png").symlink_to(out)
+    for alias in ("hard.png", "soft.png"):
+        with pytest.raises(bench.BenchError, match="the same file as --out"):
+            bench.check_plot_path(tmp_path / alias, out=out)
+    assert out.read_text() == "results"
 
 
 # --- run_sweep: the result-file lifecycle --------------------------------------------------------------
@@ -382,17 +526,18 @@ def test_run_sweep_writes_nothing_on_bad_options(tmp_path):
     assert out.read_text() == "precious\n" and not bench.jsonl_path(out).exists()
 
 
-def test_resume_reads_a_csv_written_before_max_steps_was_a_column(tmp_path):
+@pytest.mark.parametrize("header", OLD_HEADERS)
+def test_resume_reads_a_csv_an_older_version_wrote(tmp_path, header):
     out = tmp_path / "old.csv"
     tasks = bench.plan_tasks([tiny_world()], ["apf"], [0, 1], [FAST], optimal=False)
-    old_fields = [k for k in bench.ROW_FIELDS if k != "max_steps"]
+    old_fields = header.split(",")
     row = bench.run_serial(tasks[:1])[0]
     with out.open("w", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(old_fields)
         writer.writerow(["" if row[k] is None else row[k] for k in old_fields])
     back = bench.read_rows(out)
-    assert back == [{**{k: row[k] for k in bench.ROW_FIELDS}, "max_steps": None}]
+    assert back == [{k: (row[k] if k in old_fields else None) for k in bench.ROW_FIELDS}]
     starts = []
     rows = bench.run_sweep(tasks, out, resume=True, on_start=lambda k, n: starts.append((k, n)))
     assert starts == [(1, 1)] and [r["seed"] for r in rows] == [0, 1]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import stat
 
 import pytest
 from typer.testing import CliRunner
@@ -75,12 +77,69 @@ def test_bench_error_rows_do_not_stop_the_sweep(tmp_path, world_file):
 
 def test_bench_refuses_to_overwrite_results(tmp_path, world_file):
     out = tmp_path / "r.csv"
-    out.write_text("precious\n")
+    out.write_text("precious\n")  # someone else's file: not called results, and no --resume hint
     r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", out)
-    assert r.exit_code == 2 and "--resume" in r.stderr
-    assert out.read_text() == "precious\n"
+    assert r.exit_code == 2 and r.stderr.strip().splitlines() == [
+        f"error: --out {out}: not the result file of a sweep (its header is 'precious'); not overwritten: give "
+        "another --out, or --force to overwrite it"]
+    assert out.read_text() == "precious\n" and not bench.jsonl_path(out).exists()
     r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", out, "--force")
     assert r.exit_code == 0 and len(read_csv(out)) == 1
+    before = out.read_bytes()  # results now: continue them or overwrite them
+    r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", out)
+    assert r.exit_code == 2 and r.stderr.strip().splitlines() == [
+        f"error: --out: {out} already holds results; continue it with --resume or overwrite it with --force"]
+    assert out.read_bytes() == before
+
+
+def test_bench_resume_says_which_file_it_read(tmp_path, world_file):
+    out = tmp_path / "r.csv"
+    args = ("bench", world_file, "-c", "apf", "--seeds", 2, *FAST, "--workers", 1, "--out", out, "--resume")
+    assert invoke(*args[:-1]).exit_code == 0
+    out.unlink()  # the rows are only in r.jsonl
+    r = invoke(*args)
+    assert r.exit_code == 0 and f"resume: 2 of 2 episodes already done (read from {bench.jsonl_path(out)}); " \
+        "running 0" in r.stderr and len(read_csv(out)) == 2
+    bench.jsonl_path(out).unlink()  # the rows are only in r.csv
+    r = invoke(*args)
+    assert r.exit_code == 0 and f"(read from {out}); running 0" in r.stderr and bench.jsonl_path(out).exists()
+
+
+def test_bench_resume_keeps_the_result_files_modes(tmp_path, world_file):
+    out = tmp_path / "r.csv"
+    args = ("bench", world_file, "-c", "apf", *FAST, "--workers", 1, "--out", out)
+    assert invoke(*args, "--seeds", 1).exit_code == 0
+    out.chmod(0o644)
+    bench.jsonl_path(out).chmod(0o664)
+    r = invoke(*args, "--seeds", 2, "--resume")
+    assert r.exit_code == 0 and len(read_csv(out)) == 2, r.output
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644 and stat.S_IMODE(bench.jsonl_path(out).stat().st_mode) == 0o664
+
+
+@pytest.mark.parametrize("columns", ["drop error", "swap seed steps"])
+def test_bench_resume_refuses_a_csv_with_another_header(tmp_path, world_file, columns):
+    out = tmp_path / "r.csv"
+    assert invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", out).exit_code == 0
+    bench.jsonl_path(out).unlink()
+    with out.open(newline="") as f:
+        lines = list(csv.reader(f))
+    if columns == "drop error":
+        i = lines[0].index("error")
+        lines = [line[:i] + line[i + 1:] for line in lines]
+        fragment = "its header has no error column"
+    else:
+        i, j = lines[0].index("seed"), lines[0].index("steps")
+        for line in lines:
+            line[i], line[j] = line[j], line[i]
+        fragment = "its header has the result columns in another order"
+    with out.open("w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(lines)
+    before = out.read_bytes()
+    r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", out, "--resume")
+    assert r.exit_code == 2 and r.stderr.strip().splitlines() == [
+        f"error: --out {out}: not the result file of a sweep ({fragment}); not overwritten: give another --out, "
+        "or --force to overwrite it"]
+    assert out.read_bytes() == before and not bench.jsonl_path(out).exists()
 
 
 @pytest.mark.parametrize(("args", "fragment"), [
@@ -137,6 +196,81 @@ def test_bench_plot(tmp_path, world_file):
                "--out", tmp_path / "r.csv", "--plot", png)
     assert r.exit_code == 0, r.output
     assert png.read_bytes()[:4] == b"\x89PNG"
+    r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1,
+               "--out", tmp_path / "r2.csv", "--plot", tmp_path / "bare")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "bare.png").read_bytes()[:4] == b"\x89PNG" and f"plot: {tmp_path / 'bare.png'}" in r.stdout
+
+
+@pytest.mark.parametrize(("plot", "fragment"), [
+    ("p.txt", "--plot p.txt: matplotlib cannot write .txt files (supported formats: "),
+    ("x.jsonl", "--plot x.jsonl: matplotlib cannot write .jsonl files (supported formats: "),
+    ("r.jsonl", "--plot r.jsonl: the same file as r.jsonl, the JSON Lines file of --out r.csv; the plot would "
+                "overwrite the results (give another --plot)"),
+    ("r.csv", "--plot r.csv: the same file as --out r.csv; the plot would overwrite the results"),
+    ("q", "--plot: q.png: is a directory, expected a file path"),  # the file a bare name is written to
+    ("nodir/p.png", "--plot: nodir/p.png: directory nodir does not exist"),
+])
+def test_bench_bad_plot_path_exits_2_before_the_sweep(tmp_path, world_file, monkeypatch, plot, fragment):
+    pytest.importorskip("matplotlib")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "q.png").mkdir()
+    r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", "r.csv", "--plot", plot)
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith(f"error: {fragment}"), r.stderr
+    if "formats" in fragment:
+        assert all(f in lines[0] for f in ("pdf", "png", "svg"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["q.png", "tiny.toml"]  # no episode ran, nothing written
+
+
+def test_bench_plot_cannot_overwrite_the_results(tmp_path, world_file, monkeypatch):
+    pytest.importorskip("matplotlib")
+    monkeypatch.chdir(tmp_path)
+    args = ("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1, "--out", "res.png")
+    r = invoke(*args, "--plot", "res.png")
+    assert r.exit_code == 2 and r.stderr.strip().splitlines() == [
+        "error: --plot res.png: the same file as --out res.png; the plot would overwrite the results (give another "
+        "--plot)"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+    assert invoke(*args).exit_code == 0
+    before = (tmp_path / "res.png").read_bytes(), (tmp_path / "res.jsonl").read_bytes()
+    (tmp_path / "sub").mkdir()
+    for plot in ("./res.png", "sub/../res.png", str(tmp_path / "res.png"), "res.jsonl"):
+        r = invoke(*args, "--resume", "--plot", plot)
+        assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1 and "the same file as" in r.stderr
+        assert "--plot" in r.stderr and "--out res.png" in r.stderr
+    assert ((tmp_path / "res.png").read_bytes(), (tmp_path / "res.jsonl").read_bytes()) == before
+
+
+def _note_every_world(monkeypatch):
+    import ebapf_sim.cli.common
+
+    monkeypatch.setattr(ebapf_sim.cli.common, "OPTIMAL_NOTE_VERTICES", 0)  # the tiny world is "big"
+
+
+@pytest.mark.parametrize("args", [("--set", "kv=-1"), ("--set", "kr_typo=1"), ("-c", "apf,zzz"),
+                                  ("--record", "x.txt")])
+def test_compare_bad_input_is_one_line_even_for_a_big_world(tmp_path, world_file, monkeypatch, args):
+    _note_every_world(monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    r = invoke("compare", world_file, "--seeds", 1, *args)
+    assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
+    r = invoke("compare", world_file, "-c", "apf", "--seeds", 1, *FAST)
+    assert r.exit_code == 0 and "note: tiny-trap has " in r.stderr  # a good command still says it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+
+
+@pytest.mark.parametrize("args", [("--set", "kv=-1"), ("--grid", "kr"), ("--plot", "p.txt"), ("--backend", "dask"),
+                                  ("--resume", "--force"), ("--out", "missing/r.csv")])
+def test_bench_bad_input_is_one_line_even_for_a_big_world(tmp_path, world_file, monkeypatch, args):
+    pytest.importorskip("matplotlib")
+    _note_every_world(monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    r = invoke("bench", world_file, world_file, "--seeds", 1, "--workers", 1, *args)  # the note would be said twice
+    assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+    r = invoke("bench", world_file, "-c", "apf", "--seeds", 1, *FAST, "--workers", 1)
+    assert r.exit_code == 0 and "note: tiny-trap has " in r.stderr
 
 
 # --- compare -------------------------------------------------------------------------------------------
@@ -199,6 +333,19 @@ def test_worlds_generate_writes_a_loadable_world_and_refuses_to_overwrite(tmp_pa
     r = invoke("worlds", "generate", "--kind", "maze", "--seed", 1, "--out", out, "--force")
     assert r.exit_code == 0 and load_world(out).name == "gen-maze-1"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen.toml"]  # no temporary file left
+
+
+def test_worlds_generate_writes_files_with_the_umask_mode(tmp_path):
+    old = os.umask(0o002)
+    try:
+        assert invoke("worlds", "generate", "--kind", "maze", "--seed", 1, "--out", tmp_path / "g.toml").exit_code == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "g.toml").stat().st_mode) == 0o664  # not mkstemp's 0o600
+    (tmp_path / "g.toml").chmod(0o640)
+    assert invoke("worlds", "generate", "--kind", "maze", "--seed", 2, "--out", tmp_path / "g.toml",
+                  "--force").exit_code == 0
+    assert stat.S_IMODE((tmp_path / "g.toml").stat().st_mode) == 0o640  # the mode of the file it replaced
 
 
 @pytest.mark.parametrize(("args", "fragment"), [

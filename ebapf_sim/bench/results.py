@@ -13,7 +13,9 @@ import io
 import json
 import math
 import os
+import stat
 import tempfile
+import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -45,10 +47,18 @@ def check_out_path(csv_path: Path, *, resume: bool, force: bool) -> None:
         except UnwritablePathError as exc:
             raise BenchError(f"--out: {exc}") from None
         if path.exists() and path.stat().st_size and not (resume or force):
+            check_csv_header(csv_path)  # not results at all: said so
+            if path.suffix == ".jsonl" and not _holds_rows(path):
+                raise BenchError(f"--out {csv_path}: {path} (its JSON Lines file) exists and holds no results; "
+                                 "not overwritten: give another --out, or --force to overwrite it")
             raise BenchError(f"--out: {path} already holds results; continue it with --resume or overwrite "
                              "it with --force")
     if resume:
         check_csv_header(csv_path)
+        jl = jsonl_path(csv_path)
+        if jl.exists() and jl.stat().st_size and not _holds_rows(jl):  # a resume rewrites it: not someone else's
+            raise BenchError(f"--out {csv_path}: {jl} (its JSON Lines file) holds no results; not resumed, not "
+                             "overwritten: give another --out, or remove that file")
 
 
 def check_sweep(csv_path: Path, *, backend: str = "local", address: str | None = None, resume: bool = False,
@@ -222,22 +232,68 @@ class Skipped:
         return f"{self.count} unusable line{'s' if self.count != 1 else ''} (first: {self.first})"
 
 
+_OLD_HEADERS = (
+    ("world", "controller", "seed", "reached_goal", "outcome", "steps", "sim_time_s", "path_length_m",
+     "optimal_length_m", "collisions", "min_clearance_m", "equilibria", "sources_injected", "wall_time_s", "params",
+     "error"),  # the first version's
+    ("world", "controller", "seed", "reached_goal", "outcome", "steps", "max_steps", "sim_time_s", "path_length_m",
+     "optimal_length_m", "collisions", "min_clearance_m", "equilibria", "sources_injected", "wall_time_s", "params",
+     "error"),  # with max_steps, before robot and contacts_*
+)
+"""The headers older versions of ``ebapf bench`` wrote: their files are resumed (a missing column is ``None``)."""
+
+
+def _csv_header(csv_path: Path) -> str:
+    """The first line of ``csv_path`` (at most 64 KiB of it)."""
+    with csv_path.open("rb") as f:
+        return f.readline(1 << 16).decode("utf-8", errors="replace").strip("\r\n")
+
+
+def _header_problem(first: str) -> str | None:
+    """What is wrong with the header line ``first`` of a result CSV, in a few words (``None``: nothing)."""
+    columns = next(csv.reader([first]), [])
+    known = (ROW_FIELDS, *_OLD_HEADERS)
+    if tuple(columns) in known:
+        return None
+    if not set(_IDENTITY) <= set(columns):
+        return f"its header is {first if len(first) <= 60 else first[:57] + '...'!r}"
+    unknown = [c for c in columns if c not in ROW_FIELDS]
+    if unknown:
+        return f"its header has {', '.join(map(repr, unknown))}: not a result column"
+    if len(columns) != len(set(columns)):
+        return "its header repeats a column"
+    closest = min(known, key=lambda header: len(set(header) ^ set(columns)))  # the version it resembles most
+    missing = [c for c in closest if c not in columns]
+    if missing:
+        return f"its header has no {', '.join(missing)} column{'s' if len(missing) > 1 else ''}"
+    if set(columns) == set(closest):
+        return "its header has the result columns in another order"
+    return "its header mixes the columns of different versions"
+
+
 def check_csv_header(csv_path: Path) -> None:
     """Raise :class:`BenchError` if ``csv_path`` exists, is not empty and is not a result file of ``ebapf bench``.
 
-    Its header must name the row identity (world, controller, seed, params) and no column a result
-    row does not have (an older version's file, with fewer columns, is accepted).
+    Its header must be exactly the one this version writes (:data:`ROW_FIELDS`) or one an older
+    version wrote (:data:`_OLD_HEADERS`); any other (a column missing, added or moved) is refused.
     """
     if not csv_path.exists() or csv_path.stat().st_size == 0:
         return
-    with csv_path.open("rb") as f:
-        first = f.readline(1 << 16).decode("utf-8", errors="replace").strip("\r\n")
-    columns = next(csv.reader([first]), [])
-    unknown = [c for c in columns if c not in ROW_FIELDS]
-    if unknown or not set(_IDENTITY) <= set(columns):
-        shown = first if len(first) <= 60 else first[:57] + "..."
-        raise BenchError(f"--out {csv_path}: not the result file of a sweep (its header is {shown!r}); "
-                         "give another --out, or --force to overwrite it")
+    problem = _header_problem(_csv_header(csv_path))
+    if problem is not None:
+        raise BenchError(f"--out {csv_path}: not the result file of a sweep ({problem}); not overwritten: give "
+                         "another --out, or --force to overwrite it")
+
+
+def _holds_rows(jl: Path) -> bool:
+    """Whether the JSON Lines file ``jl`` begins with a row (an object with a world and a controller)."""
+    with jl.open("rb") as f:
+        first = f.readline(1 << 20)
+    try:
+        obj = json.loads(first.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(obj, dict) and "world" in obj and "controller" in obj
 
 
 def read_rows(csv_path: Path, skipped: Skipped | None = None) -> list[Row]:
@@ -332,10 +388,34 @@ def _rewrite(csv_path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
                                tail="; the result files are unchanged") from None
 
 
+_UMASK_LOCK = threading.Lock()
+
+
+def _umask() -> int:
+    """The process's umask: from ``/proc/self/status`` (Linux), else set and restored under a lock."""
+    with contextlib.suppress(OSError, ValueError, IndexError), open("/proc/self/status", errors="replace") as f:
+        for line in f:
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    with _UMASK_LOCK:
+        mask = os.umask(0o077)
+        os.umask(mask)
+    return mask
+
+
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, fsync it, then rename it over ``path``."""
+    """Write ``text`` to a temporary file beside ``path``, fsync it, then rename it over ``path``.
+
+    The file keeps the mode of the one it replaces; a new file gets ``0o666`` less the umask (as
+    ``open`` gives it).
+    """
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, mode)  # mkstemp makes it 0o600
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
             f.write(text)
             f.flush()

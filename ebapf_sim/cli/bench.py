@@ -7,7 +7,7 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich import box
@@ -41,6 +41,7 @@ from ebapf_sim.cli.common import (
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.fileio import OutputWriteError
 from ebapf_sim.signals import sigterm_as_interrupt
+from ebapf_sim.world import WorldSpec
 
 
 def bench_cmd(
@@ -68,14 +69,18 @@ def bench_cmd(
                                          "episodes (error rows are run again).")] = False,
     force: Annotated[bool, typer.Option(help="Overwrite an existing --out.")] = False,
     plot: Annotated[Path | None, typer.Option(help="Draw success rate and path ratio per world and controller "
-                                              "to this PNG (needs the plot extra).")] = None,
+                                              "to this file: PNG, or the format of its suffix (pdf, svg, ...); a name "
+                                              "without one gets .png (needs the plot extra).")] = None,
 ) -> None:
     """Run every (world, controller, seed, parameter set) once; stream rows to a CSV; summarise."""
     try:
-        tasks = _plan_bench(worlds, suite, controllers, seeds, seed0, set_, grid)
+        opened, names, seed_range, sets = _bench_inputs(worlds, suite, controllers, seeds, seed0, set_, grid)
+        bench.plan_tasks(opened, names, seed_range, sets, optimal=False)  # every value checked, nothing computed
         bench.check_sweep(out_path, backend=backend, address=address, resume=resume, force=force)
-        if plot is not None:
-            bench.check_plot_path(plot)
+        plot_path = bench.check_plot_path(plot, out=out_path) if plot is not None else None
+        for w in opened:  # said once everything is checked: bad input is one line
+            note_optimal(w)
+        tasks = bench.plan_tasks(opened, names, seed_range, sets)
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
     nworkers = workers or os.cpu_count() or 1
@@ -99,12 +104,12 @@ def bench_cmd(
     print_table(_bench_table(summaries))
     report_errors(rows)
     out.print(f"results: {out_path} and {bench.jsonl_path(out_path)} ({len(rows)} rows)")
-    if plot is not None:
+    if plot_path is not None:
         try:
-            bench.plot_summary(summaries, plot)
+            bench.plot_summary(summaries, plot_path)
         except OSError as exc:
-            raise write_failed(OutputWriteError(plot, exc, what="cannot write the plot")) from None
-        out.print(f"plot: {plot}")
+            raise write_failed(OutputWriteError(plot_path, exc, what="cannot write the plot")) from None
+        out.print(f"plot: {plot_path}")
 
 
 def _say_skipped(skipped: bench.Skipped) -> None:
@@ -120,6 +125,8 @@ class _SweepProgress(RowCounter):
     def __init__(self, out_path: Path, *, resume: bool):
         super().__init__()
         self.out_path, self.resume = out_path, resume
+        jl = bench.jsonl_path(out_path)
+        self.source = jl if jl.exists() else out_path  # the file a resume reads (bench.read_rows)
         self.total = 0
         self._stack = contextlib.ExitStack()
 
@@ -133,7 +140,8 @@ class _SweepProgress(RowCounter):
     def start(self, kept: int, todo: int) -> None:
         self.total = todo
         if self.resume:
-            err.print(f"resume: {kept} of {kept + todo} episodes already in {self.out_path}; running {todo}")
+            err.print(f"resume: {kept} of {kept + todo} episodes already done (read from {self.source}); "
+                      f"running {todo}", markup=False, soft_wrap=True)
         self.show = self._stack.enter_context(progress("episodes", total=todo))
 
 
@@ -151,17 +159,16 @@ def parse_grid(items: Sequence[str] | None) -> dict[str, list[str]]:
     return grid
 
 
-def _plan_bench(worlds: list[str] | None, suite: str | None, controllers: str, seeds: int, seed0: int,
-                set_: list[str] | None, grid: list[str] | None) -> list[bench.Task]:
+def _bench_inputs(worlds: list[str] | None, suite: str | None, controllers: str, seeds: int, seed0: int,
+                  set_: list[str] | None, grid: list[str] | None
+                  ) -> tuple[list[WorldSpec], list[str], range, list[dict[str, Any]]]:
+    """The opened worlds, controller names, seeds and parameter sets of a sweep (bad input raises)."""
     names = parse_controllers(controllers)
     sets = bench.param_sets(parse_sets(set_), parse_grid(grid))
     specs: list[str] = list(worlds or [])
     if suite is not None or not specs:
         specs += [str(p) for p in bench.suite_files(suite or "all", default_worlds_dir())]
-    opened = [open_world(s) for s in specs]
-    for w in opened:
-        note_optimal(w)
-    return bench.plan_tasks(opened, names, range(seed0, seed0 + seeds), sets)
+    return [open_world(s) for s in specs], names, range(seed0, seed0 + seeds), sets
 
 
 def _bench_table(summaries: Sequence[GroupSummary]) -> Table:

@@ -70,9 +70,12 @@ def compare(
         w = open_world(world, **map_options(start=start, goal=goal, scen=scen, index=index, cell_m=cell_m,
                                             radius_m=radius_m, rays=rays, range_m=range_m))
         names = parse_controllers(controllers)
-        note_optimal(w)
-        tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), [parse_sets(set_)])
-        shared, rec_path = _open_shared_recording(record, w, seed0) if record is not None else (None, None)
+        sets = [parse_sets(set_)]
+        bench.plan_tasks([w], names, range(seed0, seed0 + seeds), sets, optimal=False)  # every value checked
+        rec_path = _record_path(record, w, seed0) if record is not None else None
+        note_optimal(w)  # said once everything is checked: bad input is one line
+        tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), sets)
+        shared = _open_shared_recording(rec_path, w, seed0) if rec_path is not None else None
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
 
@@ -104,16 +107,25 @@ def compare(
         out.print(f"recording: {rec_path}  (open it with: ebapf view {rec_path})")
 
 
-def _open_shared_recording(record: Path, world: WorldSpec, seed0: int) -> tuple[Any, Path]:
-    """Check ``--record`` and open the shared recording; ``(recording, path)``."""
+def _record_path(record: Path, world: WorldSpec, seed0: int) -> Path:
+    """The checked ``--record`` path ('auto': WORLD_compare_seedN.rrd)."""
     from ebapf_sim import recording
 
     path = (recording.default_record_path(world.name, "compare", seed0) if str(record) == "auto" else record)
     try:
-        path = recording.check_record_path(path)
+        return recording.check_record_path(path)
     except recording.RecordingPathError as exc:
         raise BadInput(f"--record: {exc}") from None
-    return recording.SharedRecording(path, f"compare-{world.name}-seed{seed0}"), path
+
+
+def _open_shared_recording(path: Path, world: WorldSpec, seed0: int) -> Any:
+    """Open the shared recording at the checked ``path``."""
+    from ebapf_sim import recording
+
+    try:
+        return recording.SharedRecording(path, f"compare-{world.name}-seed{seed0}")
+    except recording.RecordingPathError as exc:  # changed since it was checked
+        raise BadInput(f"--record: {exc}") from None
 
 
 def _compare_table(world: WorldSpec, optimal: float | None, seed0: int, seeds: int,
