@@ -374,7 +374,25 @@ def test_bench_ray_that_cannot_start_exits_2_and_writes_nothing(tmp_path, world_
 
     monkeypatch.setattr(ray, "init", refuse)
     monkeypatch.chdir(tmp_path)
-    r = invoke("bench", world_file, "--backend", "ray", "--address", "10.0.0.1:6379")
+    r = invoke("bench", world_file, "--backend", "ray", "--address", "auto")
     assert r.exit_code == 2
-    assert "could not connect to 10.0.0.1:6379: no cluster here" in r.stderr
+    assert "could not connect to auto: no cluster here" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+
+
+def test_bench_refuses_at_once_an_address_nobody_answers_at(tmp_path, world_file, monkeypatch):
+    """Ray itself would retry a dead address for a minute or more, printing its own warnings."""
+    import socket
+
+    pytest.importorskip("ray")
+    with socket.socket() as s:  # a port nobody listens on (bound, then closed)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.chdir(tmp_path)
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        r = invoke("bench", world_file, "--backend", "ray", "--address", address)
+        assert r.exit_code == 2 and r.stderr.strip() == f"error: --address {address}: no Ray cluster answers there " \
+                                                        "(Connection refused)", r.stderr
+    r = invoke("bench", world_file, "--backend", "ray", "--address", "not an address")
+    assert r.exit_code == 2 and "--address 'not an address': expected HOST:PORT" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]

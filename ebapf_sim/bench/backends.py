@@ -12,7 +12,9 @@ import ctypes
 import importlib.util
 import multiprocessing
 import os
+import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -104,6 +106,28 @@ def check_backend(backend: str, address: str | None = None) -> None:
         raise BenchError("--address: only with --backend ray")
     if backend == "ray" and not ray_available():
         raise BenchError("--backend ray needs Ray: pip install 'ebapf_sim[ray]'")
+    if backend == "ray" and address is not None:
+        _check_reachable(address)
+
+
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""How long ``--address HOST:PORT`` may take to accept a connection before the sweep is refused."""
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse at once a cluster address nobody answers at (``ray.init`` would retry for a minute or more,
+    with Ray's own warnings); ``auto``, ``local`` and what is not ``[ray://]HOST:PORT`` are left to Ray."""
+    m = re.fullmatch(r"(?:ray://)?\[?([^\[\]/]+?)\]?:(\d{1,5})", address.strip())
+    if m is None:
+        if address.strip() in ("auto", "local"):
+            return
+        raise BenchError(f"--address {address!r}: expected HOST:PORT, ray://HOST:PORT, auto or local")
+    host, port = m.group(1), int(m.group(2))
+    try:
+        socket.create_connection((host, port), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise BenchError(f"--address {address}: no Ray cluster answers there ({why})") from None
 
 
 @contextlib.contextmanager
