@@ -384,6 +384,8 @@ def test_bad_placement(kwargs, source, key, fragment):
     ("version 1\n0\ttiny.map\t12\t8\t0\t7\t9\t0\t1.0\n", "line 2", "map size 12 x 8 does not match tiny.map (10 x 8)"),
     ("version 1\n0\ttiny.map\t10\t8\t0\t8\t9\t0\t1.0\n", "line 2", "start cell (0, 8) is outside the 10 x 8 map"),
     ("version 1\n0\ttiny.map\t10\t8\t0\t-7\t9\t0\t1.0\n", "line 2", "sy: expected a non-negative integer"),
+    ("version 1\n0\tother-10-8.map\t10\t8\t0\t7\t9\t0\t1.0\n", "line 2",
+     "the scenario is for map 'other-10-8.map', not tiny.map"),  # the same size: only the name tells
 ])
 def test_bad_scen(tmp_path, text, key, fragment):
     path = tmp_path / "bad.scen"
@@ -391,6 +393,13 @@ def test_bad_scen(tmp_path, text, key, fragment):
     err = error(import_map, TINY, scen=path, index=0)
     assert (err.source, err.key) == (str(path), key), str(err)
     assert fragment in err.message, str(err)
+
+
+def test_a_scen_may_name_its_map_with_directories_and_in_another_case(tmp_path):
+    path = tmp_path / "dir.scen"
+    path.write_text("version 1\n0\tmaps/small/TINY.map\t10\t8\t0\t7\t9\t0\t1.0\n")
+    assert import_map(TINY, scen=path, index=0).worlds[0].robot.start == import_map(
+        TINY, scen=FIXTURES / "tiny.scen", index=0).worlds[0].robot.start
 
 
 def test_pairs_need_a_radius_of_clearance(tmp_path):

@@ -252,15 +252,15 @@ def read_scen(path: str | os.PathLike, index: int, grid: GridMap
     """Start and goal (cell centres, m) of scenario ``index`` (0-based) of a MovingAI ``.scen`` file.
 
     The file is ``version 1`` then one scenario a line, ``bucket map width height sx sy gx gy optimal``
-    (tab- or space-separated), cells counted from the top-left. The scenario's map size must be the
-    grid's.
+    (tab- or space-separated), cells counted from the top-left. The scenario's map (its file name,
+    without directories) and size must be the grid's.
 
     Returns:
         ``(start, goal, line_number)``.
 
     Raises:
         WorldError: unreadable file, no ``version`` line, ``index`` out of range, a malformed line,
-            a size that disagrees with the map, or a cell outside it.
+            another map's scenario, a size that disagrees with the map, or a cell outside it.
     """
     source = os.fspath(path)
     if isinstance(index, bool) or not isinstance(index, int) or index < 0:
@@ -284,6 +284,9 @@ def read_scen(path: str | os.PathLike, index: int, grid: GridMap
             raise WorldError(source, key, f"{name}: expected a non-negative integer, got {_show(text)}")
         numbers.append(int(text))
     width, height, sx, sy, gx, gy = numbers
+    named, given = Path(fields[1].strip().replace("\\", "/")).name, Path(grid.source).name
+    if named.lower() != given.lower():  # many benchmark maps share a size: a size check alone lets the wrong one in
+        raise WorldError(source, key, f"the scenario is for map {_show(named)}, not {given}")
     if (width, height) != (grid.cols, grid.rows):
         raise WorldError(source, key, f"map size {width} x {height} does not match {Path(grid.source).name} "
                                       f"({grid.cols} x {grid.rows})")
