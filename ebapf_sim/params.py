@@ -158,8 +158,8 @@ def _is_integral(v: float) -> bool:
 def check_sizes(sim: SimParams, world: WorldSpec) -> None:
     """Raise :class:`ParamError` when ``sim`` and ``world`` together exceed what the simulator can honour.
 
-    Checked: one substep must move the robot less than its radius; the step budget (automatic or
-    given) and the occupancy grid must stay within :data:`~ebapf_sim.limits.LIMITS`.
+    Checked: one substep must move the robot, and every mover, less than a robot's radius; the step budget
+    (automatic or given) and the occupancy grid must stay within :data:`~ebapf_sim.limits.LIMITS`.
     """
     h = sim.dt_s / sim.substeps
     for i, agent in enumerate(world.agents):
@@ -169,6 +169,13 @@ def check_sizes(sim: SimParams, world: WorldSpec) -> None:
             raise ParamError(f"dt_s/substeps too large: {sim.dt_s:g} s / {sim.substeps} lets the robot of "
                              f"{world.source} ({key}.max_speed = {vmax:g} m/s, {key}.radius = {r:g} m) move more "
                              f"than its radius per substep; dt_s/substeps must be < {r / vmax:g} s")
+    smallest = min(agent.robot.radius_m for agent in world.agents)
+    for k, mover in enumerate(world.movers):  # a mover that jumps further than a robot's radius goes through it
+        if mover.speed_mps * h >= smallest:
+            raise ParamError(f"dt_s/substeps too large: {sim.dt_s:g} s / {sim.substeps} lets movers[{k}] of "
+                             f"{world.source} (speed = {mover.speed_mps:g} m/s) move more than a robot's radius "
+                             f"({smallest:g} m) per substep, through the robot; dt_s/substeps must be < "
+                             f"{smallest / mover.speed_mps:g} s")
     vmax = world.robot.max_speed_mps
     budget = sim.max_steps or auto_budget(world, sim.dt_s)
     if not LIMITS["max_steps"].accepts(budget):

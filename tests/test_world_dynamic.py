@@ -422,3 +422,15 @@ def test_the_readme_example_loads():
     assert world.movers == (MoverSpec(path=((6.0, 4.0), (6.0, 16.0)), speed_mps=0.6, radius_m=0.3),)
     assert [(a.robot.start, a.goal.position, a.controller) for a in world.robots] == \
         [((2.0, 10.0), (18.0, 10.0), "ebapf"), ((18.0, 10.0), (2.0, 10.0), None)]
+
+
+def test_a_mover_too_fast_for_the_substep_is_refused_before_anything_runs():
+    """A mover that jumps further than a robot's radius per substep would pass through it (no contact)."""
+    from ebapf_sim import Episode
+    from ebapf_sim.controllers import ParamError
+
+    w = world_from_dict(patched({"movers[0].speed": 20.0}), source="w.toml")  # 0.5 m a substep, radius 0.25 m
+    with pytest.raises(ParamError, match=r"dt_s/substeps too large: 0\.05 s / 2 lets movers\[0\] of w\.toml "
+                                         r"\(speed = 20 m/s\) move more than a robot's radius \(0\.25 m\) per substep"):
+        Episode(w, "ebapf")
+    assert Episode(w, "ebapf", params={"substeps": 10}).sim_params.substeps == 10  # 0.1 m a substep
