@@ -26,6 +26,7 @@ import numpy as np
 from ebapf_sim.controllers import ParamError, controller_class, controller_names
 from ebapf_sim.geometry import xy
 from ebapf_sim.grid import OccupancyGrid
+from ebapf_sim.limits import LIMITS
 from ebapf_sim.params import SIM_KEYS, SimParams, fleet_params, sim_params, split_params
 from ebapf_sim.physics import Simulation
 from ebapf_sim.sensors import RangeSensor, Scan
@@ -136,6 +137,15 @@ class PhaseTimer:
         self.seconds[phase] += seconds
 
 
+def check_max_steps(max_steps: Any) -> int:
+    """A step budget given as an argument (``max_steps=``): an integer in the range of the ``max_steps``
+    parameter, 0 (automatic) excluded (:class:`ParamError` otherwise)."""
+    top = int(LIMITS["max_steps"].hi)
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or not 1 <= max_steps <= top:
+        raise ParamError(f"max_steps: must be an integer in [1, {top:,}] (got {max_steps!r})")
+    return int(max_steps)
+
+
 def _check_seed(seed: Any) -> int:
     """An episode seed: an integer >= 0 (:class:`ParamError` otherwise)."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -212,9 +222,7 @@ class Episode:
             sim_p = sim_params(params, world)
             controllers = [controller]
         if max_steps is not None:
-            if int(max_steps) < 1:
-                raise ParamError("max_steps: must be an integer >= 1")
-            sim_p = dataclasses.replace(sim_p, max_steps=int(max_steps))
+            sim_p = dataclasses.replace(sim_p, max_steps=check_max_steps(max_steps))
         self.world = world
         self.sim_params = sim_p.resolved(world)
         self.recorder = recorder

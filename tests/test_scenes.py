@@ -329,8 +329,14 @@ def test_the_gym_env_draws_the_movers_and_refuses_a_fleet(world_of):
     at = env.unwrapped.episode.sim.mover_positions()[0]
     assert tuple(img[raster.pixel(at)]) == MOVER
     env.close()
-    with pytest.raises(ParamError, match="drive one robot"):
+    with pytest.raises(ParamError, match="the Gymnasium env drives one robot"):
         gym.make("ebapf_sim/Nav-v0", world=world_of("robots_swap"))
+    import dataclasses
+
+    one = dataclasses.replace(world_of("robots_swap"), robots=world_of("robots_swap").robots[:1])  # a fleet of one
+    assert one.multi_robot
+    with pytest.raises(ParamError, match="the Gymnasium env drives one robot"):
+        gym.make("ebapf_sim/Nav-v0", world=one)
 
 
 def _segment_meets_box(o, e, lo, hi):

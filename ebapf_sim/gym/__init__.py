@@ -44,8 +44,8 @@ float64 action is applied unrounded. ``gymnasium.wrappers.RescaleAction(env, -1,
 
 **Reward** per step: ``progress_per_m · (d_before − d_after) − contact_penalty · new_contacts +
 goal_bonus · [goal reached]``, where ``d`` is the distance from the robot's centre to the goal (m) and
-``new_contacts`` counts contacts with obstacles that began during the step. Defaults 1 per m, 1, 10: an
-episode's return is the distance covered toward the goal, minus one per contact, plus 10 at the goal.
+``new_contacts`` counts contacts of any kind (obstacles, movers) that began during the step. Defaults 1 per m,
+1, 10: an episode's return is the distance covered toward the goal, minus one per contact, plus 10 at the goal.
 
 **End.** ``terminated`` when the robot's centre is within the goal tolerance; contacts do not end the
 episode (the physics keeps the robot out of the walls). ``truncated`` when the step budget runs out

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from ebapf_sim.catalog import find_world
 from ebapf_sim.controllers import ParamError
 from ebapf_sim.controllers.registry import canonical_name, canonical_params, param_hint
-from ebapf_sim.episode import Episode
+from ebapf_sim.episode import Episode, check_max_steps
 from ebapf_sim.gym.raster import Raster
 from ebapf_sim.params import SIM_KEYS
 from ebapf_sim.types import Command, Controller, ControlTrace, FieldImage, Observation, TaskInfo
@@ -133,10 +133,12 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                  reward: RewardWeights | Mapping[str, float] | None = None):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode: {render_mode!r} is not supported (None or 'rgb_array')")
-        if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int)
-                                      or max_steps < 1):
-            raise ParamError(f"max_steps: must be an integer >= 1 (got {max_steps!r})")
+        if max_steps is not None:
+            check_max_steps(max_steps)
         self.world = resolve_world(world)
+        if self.world.multi_robot:  # even a fleet of one: its robot's own controller would not drive it
+            raise ParamError(f"{self.world.source}: the Gymnasium env drives one robot ([robot]); this world is a "
+                             f"[[robots]] world: run it by controller name (Episode, run_episode, ebapf run)")
         self.reward_weights = _reward_weights(reward)
         for key in params or {}:
             if canonical_name(key) not in SIM_KEYS:
