@@ -242,8 +242,12 @@ def test_same_episode_gives_the_same_recording(tmp_path, world_of):
 
 
 def test_entity_root_is_validated(tmp_path):
-    with pytest.raises(ValueError, match="entity_root"):
-        RerunRecorder(tmp_path / "x.rrd", entity_root="a b")
+    for bad in ("a b", ".", "../x", "a/./b", None):
+        with pytest.raises(ValueError, match="entity_root"):
+            RerunRecorder(tmp_path / "x.rrd", entity_root=bad)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="field_every: must be an integer >= 1"):
+            RerunRecorder(tmp_path / "x.rrd", field_every=bad)
     assert RerunRecorder(tmp_path / "x.rrd", entity_root="/runs/apf/").root == "runs/apf"
 
 
@@ -589,3 +593,31 @@ def test_the_robot_on_the_surface_stands_on_the_latest_image_under_it(tmp_path, 
         q = np.rint(np.clip(f.u, 0.0, u_max) * (255.0 / u_max)).astype(np.uint8)
         want = np.float32(g.heights_at(q, seen[step][None, :])[0])
         assert np.asarray(p).reshape(-1)[2] == want, step
+
+
+def test_two_recordings_of_one_process_never_write_one_file(tmp_path, world_of):
+    """The second is refused when it opens, and the first's file stays whole (both had made a corrupt file)."""
+    from ebapf_sim import Episode
+    from ebapf_sim.recording import RecordingPathError
+
+    path = tmp_path / "same.rrd"
+    first = Episode(world_of("paper_collinear"), "apf", seed=0, max_steps=40, recorder=RerunRecorder(path))
+    first.reset()
+    second = Episode(world_of("paper_collinear"), "apf", seed=1, max_steps=40, recorder=RerunRecorder(path))
+    with pytest.raises(RecordingPathError, match="another recording of this process is writing this file"):
+        second.reset()
+    with pytest.raises(RecordingPathError, match="another recording"):
+        SharedRecording(path, "s")
+    while not (out := first.step()).terminated and not out.truncated:
+        pass
+    first.close()
+    assert verify(path).returncode == 0 and len(read_recording(path).steps) == 41
+    run_episode(world_of("paper_collinear"), "apf", seed=1, max_steps=40, recorder=RerunRecorder(path))  # free again
+    assert verify(path).returncode == 0
+
+
+def test_a_closed_shared_recording_hands_out_no_recorder(tmp_path):
+    shared = SharedRecording(tmp_path / "s.rrd", "s")
+    shared.close()
+    with pytest.raises(RuntimeError, match="this shared recording is closed"):
+        shared.recorder("apf")

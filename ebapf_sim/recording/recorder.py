@@ -47,7 +47,9 @@ _SCENE_KEYS = count(1)
 SNAPSHOT_EVERY = 5
 """A forgetting map's ``/map/occupancy`` snapshot is logged at most every this many steps (when it changed)."""
 _NO_CELLS = np.zeros((0, 2))
-_ROOT_RE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
+_ROOT_RE = re.compile(r"(?!\.\.?(/|$))[A-Za-z0-9_.-]+(/(?!\.\.?(/|$))[A-Za-z0-9_.-]+)*")  # no "." or ".." part
+_writing: dict[Path, tuple[int, int]] = {}  # the files this process's streams write: (channel, stream) of each
+_writing_lock = threading.Lock()
 
 
 class StreamRef(NamedTuple):
@@ -140,8 +142,10 @@ class RerunRecorder:
                  entity_root: str = "", stream: StreamRef | None = None, blueprint: bool = True,
                  u_max: float | None = None, batch_steps: int = BATCH_STEPS,
                  color: tuple[int, int, int, int] = C_ROBOT):
-        if field_every < 1:
-            raise ValueError("field_every: must be >= 1")
+        if isinstance(field_every, bool) or not isinstance(field_every, int) or field_every < 1:
+            raise ValueError(f"field_every: must be an integer >= 1 (got {field_every!r})")
+        if not isinstance(entity_root, str):
+            raise ValueError(f"entity_root: must be a string (got {entity_root!r})")
         if u_max is not None and not (math.isfinite(u_max) and u_max > 0):
             raise ValueError("u_max: must be a finite number > 0")
         if batch_steps < 1:
@@ -153,7 +157,8 @@ class RerunRecorder:
         self.field_every = int(field_every)
         self.root = entity_root.strip("/")
         if self.root and not _ROOT_RE.fullmatch(self.root):
-            raise ValueError(f"entity_root {entity_root!r}: use letters, digits, '_', '-', '.' (and '/')")
+            raise ValueError(f"entity_root {entity_root!r}: use letters, digits, '_', '-', '.' (and '/'; no part "
+                             f"'.' or '..')")
         self._u_max_given = None if u_max is None else float(u_max)
         self.batch_steps = int(batch_steps)
         self.color = color
@@ -520,8 +525,10 @@ class SharedRecording:
         return self._stream
 
     def recorder(self, entity_root: str, **kwargs: Any) -> RerunRecorder:
-        """A recorder writing below ``/{entity_root}`` into this recording."""
-        root = entity_root.strip("/")
+        """A recorder writing below ``/{entity_root}`` into this recording (open: before :meth:`close`)."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: this shared recording is closed; open a new one")
+        root = entity_root.strip("/") if isinstance(entity_root, str) else entity_root
         if not root or any(r.root == root for r in self._recorders):
             raise ValueError(f"entity_root {entity_root!r}: must be non-empty and unique in the recording")
         kwargs.setdefault("field_every", self.field_every)
@@ -554,20 +561,39 @@ class SharedRecording:
 
 
 def _open_stream(ch: Any, path: Path, recording_id: str, name: str | None, blueprint: tuple | None) -> StreamRef:
-    """Create the file (a :class:`RecordingWriteError` now when it cannot even be created) and open its stream."""
+    """Create the file (a :class:`RecordingWriteError` now when it cannot even be created) and open its stream;
+    a file another stream of this process is writing is refused (:class:`RecordingPathError`), untouched."""
+    key = path.resolve()
+    sid = ch.new_stream()
+    with _writing_lock:
+        if key in _writing:
+            raise RecordingPathError(f"{path}: another recording of this process is writing this file; give each "
+                                     f"recording its own path")
+        _writing[key] = (id(ch), sid)
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_CLOEXEC", 0), 0o644)
         os.close(fd)
     except OSError as exc:
+        _done_writing(ch, sid)
         raise RecordingWriteError(path, exc, removed=False) from None
-    sid = ch.new_stream()
     ch.send("open", sid, str(path), recording_id, name, blueprint)
     return StreamRef(ch, sid, path)
 
 
+def _done_writing(ch: Any, sid: int) -> None:
+    """Forget that stream ``sid`` of ``ch`` writes its file."""
+    with _writing_lock:
+        for key, who in list(_writing.items()):
+            if who == (id(ch), sid):
+                del _writing[key]
+
+
 def _close_stream(ref: StreamRef) -> None:
     """Finish the stream's file and wait for it; raise what went wrong (the file is then removed)."""
-    err = ref.channel.close(ref.sid)
+    try:
+        err = ref.channel.close(ref.sid)
+    finally:
+        _done_writing(ref.channel, ref.sid)
     if err is not None:
         if err[0] != "error":  # not the writer's own removal: make sure no file claims to be good
             with contextlib.suppress(OSError):
