@@ -621,3 +621,32 @@ def test_a_closed_shared_recording_hands_out_no_recorder(tmp_path):
     shared.close()
     with pytest.raises(RuntimeError, match="this shared recording is closed"):
         shared.recorder("apf")
+
+
+def test_read_recording_says_what_it_cannot_read_naming_the_file(tmp_path, world_of):
+    from ebapf_sim.recording import RecordingReadError
+
+    good = tmp_path / "fleet.rrd"
+    run_episode(world_of("robots_swap"), "ebapf", seed=0, max_steps=30, recorder=RerunRecorder(good))
+    (tmp_path / "text.rrd").write_text("not a recording\n")
+    (tmp_path / "cut.rrd").write_bytes(good.read_bytes()[:16])
+    unreadable = "cannot read it as a recording"
+    cases = {tmp_path / "none.rrd": "no such file", tmp_path: "not a file", tmp_path / "text.rrd": unreadable,
+             tmp_path / "cut.rrd": unreadable}
+    for path, why in cases.items():
+        with pytest.raises(RecordingReadError, match=why) as info:
+            read_recording(path)
+        assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+    with pytest.raises(RecordingReadError, match=r"no episode under the entity root 'apf'; its roots: 'robots/0', "
+                                                 r"'robots/1'"):
+        read_recording(good, "apf")
+    assert len(read_recording(good, "robots/1").steps) == 31
+
+
+def test_a_root_does_not_read_the_properties_of_a_root_that_extends_it_with_a_dot(tmp_path, world_of):
+    path = tmp_path / "s.rrd"
+    with SharedRecording(path, "s") as shared:
+        for root in ("a", "a.b"):
+            run_episode(world_of("paper_collinear"), "apf", seed=0, max_steps=20, recorder=shared.recorder(root))
+    assert sorted(read_recording(path, "a").properties) == sorted(read_recording(path, "a.b").properties)
+    assert not any("." in name for name in read_recording(path, "a").properties)

@@ -140,12 +140,13 @@ from ebapf_sim.recording.style import (
 )
 
 # these import rerun: on first use only (the episode's process never needs rerun to record)
-_LAZY = {"build_blueprint": "blueprint", "RecordingData": "reader", "read_component": "reader",
-         "read_recording": "reader"}
+_LAZY = {"build_blueprint": "blueprint", "RecordingData": "reader", "RecordingReadError": "reader",
+         "read_component": "reader", "read_recording": "reader"}
 
 __all__ = [
     "APP_ID", "BATCH_STEPS", "ENTITY_PATHS", "FORCE_MAX_M", "FORCE_M_PER_N", "GRADIENT_REF_N", "METRICS",
-    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "WRITER_ENV", "RecordingData", "RecordingPathError", "RecordingWriteError",
+    "SURFACE_HEIGHT_FRAC", "U_MAX_J", "WRITER_ENV", "RecordingData", "RecordingPathError", "RecordingReadError",
+    "RecordingWriteError",
     "RerunRecorder", "SharedRecording",
     "build_blueprint", "check_record_path", "default_record_path", "default_recording_id", "entity_path",
     "force_arrows", "grid_triangles", "read_component", "read_recording", "viridis",

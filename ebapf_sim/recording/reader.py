@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import re
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -11,6 +14,11 @@ import pyarrow as pa
 from rerun.chunk import RrdReader
 
 from ebapf_sim.recording.style import METRICS, entity_path
+
+
+class RecordingReadError(ValueError):
+    """A file :func:`read_recording` cannot read as a recording, or one with no episode at the entity root asked
+    for (the message is one line naming the file)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,11 +49,37 @@ def read_recording(path: str | os.PathLike, entity_root: str = "") -> RecordingD
 
     Args:
         path: the file.
-        entity_root: the root of the episode to read (for :class:`SharedRecording` files).
+        entity_root: the root of the episode to read: ``""`` for a file of one robot, ``robots/K`` for robot ``K``
+            of a ``[[robots]]`` world, the controller's name (``apf``, ``apf/robots/K``) in an ``ebapf compare``
+            file (:class:`SharedRecording`).
+
+    Raises:
+        RecordingReadError: the file is missing, not a recording or cut short where rerun cannot read it, or
+            holds no episode at ``entity_root`` (the message lists the roots it has).
     """
     root = entity_root.strip("/")
-    reader = RrdReader(str(path))
+    file = Path(os.fspath(path))
+    if not file.is_file():
+        raise RecordingReadError(f"{file}: {'no such file' if not file.exists() else 'not a file'}")
+    try:
+        with warnings.catch_warnings():  # a file cut short: read what it has, or say it cannot be read
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            reader = RrdReader(str(file))
+        return _read(reader, root, file)
+    except RecordingReadError:
+        raise
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise RecordingReadError(f"{file}: cannot read it as a recording ({' '.join(str(exc).split())[:160]})"
+                                 ) from None
+
+
+def _read(reader: RrdReader, root: str, file: Path) -> RecordingData:
     steps, times, rows = read_component(reader, entity_path("robot", root), "Points2D:positions")
+    properties = _read_properties(reader, root)
+    if not len(steps) and not properties:
+        roots = sorted(_roots(reader))
+        raise RecordingReadError(f"{file}: no episode under the entity root {root!r}; its roots: "
+                                 f"{', '.join(map(repr, roots)) or 'none'}")
     positions = (np.stack([r.reshape(-1, 2)[0] for r in rows]).astype(np.float32) if rows
                  else np.empty((0, 2), np.float32))
     index = {int(s): i for i, s in enumerate(steps)}
@@ -58,8 +92,18 @@ def read_recording(path: str | os.PathLike, entity_root: str = "") -> RecordingD
                 values[index[int(s)]] = float(v.reshape(-1)[0])
         metrics[name] = values
     return RecordingData(steps=steps, sim_time=times, positions=positions, metrics=metrics,
-                         events=_read_events(reader, entity_path("events", root)),
-                         properties=_read_properties(reader, root))
+                         events=_read_events(reader, entity_path("events", root)), properties=properties)
+
+
+def _roots(reader: RrdReader) -> set[str]:
+    """The entity roots of the episodes in a file: those with a robot drawn below them."""
+    roots = set()
+    for path in {ch.entity_path for ch in reader.stream()}:
+        if path == "/robot" or path.endswith("/robot"):
+            roots.add(path[:-len("robot")].strip("/"))
+        elif re.fullmatch(r".*/robots/\d+", path):
+            roots.add(path.strip("/"))
+    return roots
 
 
 def read_component(reader: RrdReader | str | os.PathLike, entity: str, component: str,
@@ -142,7 +186,7 @@ def _read_properties(reader: RrdReader, root: str) -> dict[str, dict[str, Any]]:
             if not name.startswith(root + "."):
                 continue
             name = name[len(root) + 1:]
-        elif "." in name:
+        if "." in name:  # another root's (root "a" is not "a.b")
             continue
         rb = ch.to_record_batch()
         props[name] = {c: _first(rb.column(c).to_pylist()[-1]) for c in rb.schema.names
