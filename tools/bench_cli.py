@@ -16,7 +16,6 @@ kernels: ``tools/bench_step.py --first-run`` reports that).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -25,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _args import ArgumentParser, existing_dir, positive_int
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -46,29 +47,35 @@ def summary(values: list[float]) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7, help="runs per checkout (median reported)")
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=positive_int, default=7, help="runs per checkout (median reported)")
     ap.add_argument("--world", default="worlds/paper_wall_gap.toml", help="world file, relative to each checkout")
     ap.add_argument("--no-record", action="store_true", help="run without --record")
-    ap.add_argument("--against", type=Path, action="append", default=[], help="another checkout to time in turn")
+    ap.add_argument("--against", type=existing_dir, action="append", default=[],
+                    help="another checkout to time in turn")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
+    if not (ROOT / args.world).is_file():
+        ap.error(f"--world {args.world}: {'not a file' if (ROOT / args.world).exists() else 'no such world file'}"
+                 + ("" if Path(args.world).is_absolute() else f" in {ROOT}"))
     checkouts = [ROOT, *[p.resolve() for p in args.against]]
-    for c in checkouts:
+    for c in checkouts[1:]:
         if not (c / "ebapf_sim").is_dir() or not (c / args.world).is_file():
-            raise SystemExit(f"{c}: not a checkout with {args.world}")
+            ap.error(f"--against {c}: not a checkout with {args.world}")
     walls: dict[str, list[float]] = {str(c): [] for c in checkouts}
     floor: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for c in checkouts:  # warm-up: each checkout's kernel cache, the OS file cache
-            timed([sys.executable, "-m", "ebapf_sim", "run", args.world], c)
+
+        def command(k: int) -> list[str]:
+            cmd = [sys.executable, "-m", "ebapf_sim", "run", args.world]
+            return cmd if args.no_record else [*cmd, "--record", str(Path(tmp) / f"run{k}.rrd")]
+
+        for k, c in enumerate(checkouts):  # warm-up, as timed: each checkout's kernel cache, the OS file cache
+            timed(command(k), c)
         for _ in range(args.repeats):
             floor.append(timed([sys.executable, "-c", "pass"], ROOT))
             for k, c in enumerate(checkouts):
-                cmd = [sys.executable, "-m", "ebapf_sim", "run", args.world]
-                if not args.no_record:
-                    cmd += ["--record", str(Path(tmp) / f"run{k}.rrd")]
-                walls[str(c)].append(timed(cmd, c))
+                walls[str(c)].append(timed(command(k), c))
     out = {"command": f"ebapf run {args.world}" + ("" if args.no_record else " --record FILE"),
            "repeats": args.repeats, "interpreter": summary(floor),
            "checkouts": {c: summary(v) for c, v in walls.items()},

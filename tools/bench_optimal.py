@@ -14,15 +14,16 @@ tangent index, raster), ``search_s`` (the lazy A*) and ``total_s``, with the num
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
+from _args import ArgumentParser, existing_path, nonneg_int, one_line, positive_int
+
 from ebapf_sim import optimal
-from ebapf_sim.world import WorldError, WorldSpec, import_map, is_map_file, load_world
+from ebapf_sim.world import WorldSpec, import_map, is_map_file, load_world
 from ebapf_sim.worldgen import KINDS, generate_world
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,19 +58,21 @@ def measure(world: WorldSpec, repeat: int) -> dict:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("paths", nargs="*", type=Path, default=[ROOT / "worlds"],
+    parser = ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("paths", nargs="*", type=existing_path, default=[ROOT / "worlds"],
                         help="world files, grid maps, or directories of them (default: worlds/)")
-    parser.add_argument("--pairs", type=int, default=1, help="seeded start/goal pairs per grid map")
-    parser.add_argument("--generated", type=int, default=0, help="seeds per worldgen kind to add")
-    parser.add_argument("--repeat", type=int, default=3, help="timed runs per world (medians reported)")
+    parser.add_argument("--pairs", type=positive_int, default=1, help="seeded start/goal pairs per grid map")
+    parser.add_argument("--generated", type=nonneg_int, default=0, help="seeds per worldgen kind to add")
+    parser.add_argument("--repeat", type=positive_int, default=3, help="timed runs per world (medians reported)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per world instead of a table")
     args = parser.parse_args()
-    try:
-        worlds = [w for p in args.paths for w in worlds_at(p, args.pairs)]
-    except (WorldError, OSError) as exc:
-        print(exc, file=sys.stderr)
-        return 2
+    with one_line(parser, OSError):
+        worlds = []
+        for p in args.paths:
+            found = worlds_at(p, args.pairs)
+            if not found:  # a directory without world files or maps
+                parser.error(f"argument paths: {p}: no world file or grid map in the directory")
+            worlds += found
     worlds += [generate_world(kind, seed) for kind in KINDS for seed in range(args.generated)]
     if not args.json:
         print("| world | radius (m) | edges | nodes | length (m) | build (s) | search (s) | total (s) |")

@@ -12,12 +12,12 @@ map's carving). ``per_robot_us`` is the step cost divided by the number of robot
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
 
 import numpy as np
+from _args import ArgumentParser, int_in, int_list, one_line, positive_int
 
 from ebapf_sim.episode import PHASES, Episode, PhaseTimer
 from ebapf_sim.world import WorldSpec, world_from_dict
@@ -65,17 +65,22 @@ def measure(world: WorldSpec, steps: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--movers", default="0,5,20")
-    ap.add_argument("--robots", default="1,4,8")
-    ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--movers", type=int_list(0, 1000), default="0,5,20", help="comma list of mover counts, 0-1000")
+    ap.add_argument("--robots", type=int_list(1, 100), default="1,4,8", help="comma list of robot counts, 1-100")
+    ap.add_argument("--steps", type=int_in(1, 10_000_000), default=600)
+    ap.add_argument("--repeats", type=positive_int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    with one_line(ap):
+        report(args)
+
+
+def report(args) -> None:
     measure(scene(5, 4), 50)  # warm-up: imports, the compiled kernels' first calls
     rows = []
-    for nm in (int(v) for v in args.movers.split(",")):
-        for nr in (int(v) for v in args.robots.split(",")):
+    for nm in args.movers:
+        for nr in args.robots:
             world = scene(nm, nr)
             runs = [measure(world, args.steps) for _ in range(args.repeats)]
             best = min(runs, key=lambda r: r["step_us"])  # the least disturbed run on a shared machine

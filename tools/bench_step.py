@@ -64,6 +64,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _args import ArgumentParser, controllers, existing_file, int_in, one_line, positive_int
 
 from ebapf_sim.controllers import controller_class, make_params
 from ebapf_sim.episode import PhaseTimer, run_episode
@@ -416,28 +417,39 @@ def first_run(repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--steps", type=int, default=3000, help="control steps per episode")
-    ap.add_argument("--repeats", type=int, default=3, help="episodes per figure (median)")
+    ap.add_argument("--steps", type=int_in(1, 10_000_000), default=3000, help="control steps per episode")
+    ap.add_argument("--repeats", type=positive_int, default=3, help="episodes per figure (median)")
     ap.add_argument("--record", action="store_true", help="also measure the recorded/unrecorded wall-time ratio")
     ap.add_argument("--record-only", action="store_true", help="measure only the recording's cost")
-    ap.add_argument("--record-parts", action="store_true", help="with --record(-only): where its time goes")
-    ap.add_argument("--record-split", action="store_true",
-                    help="with --record(-only): its extra time split into the episode's, the hand-over's, the writer's")
+    ap.add_argument("--record-parts", action="store_true",
+                    help="with --record(-only), an error without: where its time goes")
+    ap.add_argument("--record-split", action="store_true", help="with --record(-only), an error without: its extra "
+                    "time split into the episode's, the hand-over's, the writer's")
     ap.add_argument("--writer", choices=("process", "inline"), default=None,
                     help="where recordings are written (default: EBAPF_RECORD_WRITER, else the writer process)")
-    ap.add_argument("--rays", type=int, default=36, help="beams of the bench worlds' sensor")
+    ap.add_argument("--rays", type=int_in(1, 2048), default=36, help="beams of the bench worlds' sensor")
     ap.add_argument("--first-run", action="store_true", help="also measure import, compile and cache-load costs")
-    ap.add_argument("--world", type=Path, help="measure this world file instead of the bench worlds")
-    ap.add_argument("--controllers", default="apf,ebapf,ebapf_plus", help="with --world: controllers to time")
+    ap.add_argument("--world", type=existing_file, help="measure this world file instead of the bench worlds")
+    ap.add_argument("--controllers", type=controllers, default="apf,ebapf,ebapf_plus",
+                    help="with --world: controllers to time")
     args = ap.parse_args()
+    for flag in ("record_parts", "record_split"):
+        if getattr(args, flag) and not (args.record or args.record_only):
+            ap.error(f"--{flag.replace('_', '-')}: only with --record or --record-only")
     if args.writer:
         os.environ["EBAPF_RECORD_WRITER"] = args.writer
-    if args.world is not None:
-        world_report(args)
-        return
+    if args.record_split and os.environ.get(channel_mod.WRITER_ENV) == "inline":
+        ap.error("--record-split: only for the writer process (EBAPF_RECORD_WRITER=process)")
+    with one_line(ap):
+        if args.world is not None:
+            world_report(args)
+        else:
+            bench_report(args)
 
+
+def bench_report(args: argparse.Namespace) -> None:
     machine = machine_state()
     small = clutter_world(20.0, 50, rays=args.rays)
     run_timed(small, 200)  # warm-up (imports, caches)
@@ -517,15 +529,12 @@ def _machine_line(machine: dict[str, float]) -> str:
 
 
 def world_report(args: argparse.Namespace) -> None:
-    try:
-        world = load_world(args.world)
-    except WorldError as exc:
-        raise SystemExit(str(exc)) from None
+    world = load_world(args.world)
     machine = machine_state()
     run_timed(world, 100)  # warm-up
     out: dict[str, object] = {"world": world.name, "edges": int(world.edges().shape[0]), "steps": args.steps,
                               "size_m": [world.width, world.height], "machine": machine}
-    for name in [c for c in args.controllers.split(",") if c]:
+    for name in args.controllers:
         stats = step_stats(world, args.steps, name)
         stats["parts_us"] = {k: round(v, 1) for k, v in breakdown(world, args.steps, name).items()}
         out[name] = stats
@@ -533,7 +542,7 @@ def world_report(args: argparse.Namespace) -> None:
         print(json.dumps(out))
         return
     print(f"{world.name}: {world.width:g} x {world.height:g} m, {out['edges']} edges, {args.steps} steps")
-    for name in [c for c in args.controllers.split(",") if c]:
+    for name in args.controllers:
         st = out[name]
         parts = "  ".join(f"{k} {v:.0f}" for k, v in st["parts_us"].items())
         print(f"  {name:12s} mean {st['mean_us']:7.1f}  median {st['median_us']:7.1f}  p99 {st['p99_us']:8.1f}  "

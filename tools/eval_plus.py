@@ -27,6 +27,7 @@ episode / steps) and the median over episodes of the 99th percentile of the cont
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import json
 import math
@@ -37,6 +38,8 @@ import time
 from collections import defaultdict
 from multiprocessing import get_context
 from pathlib import Path
+
+from _args import ArgumentParser, controllers, names_in, one_line, positive_int, writable_file
 
 ROOT = Path(__file__).resolve().parent.parent
 ABLATIONS = ("plus-no-nav", "plus-no-learn", "plus-no-sources", "plus-no-repulsion")
@@ -92,34 +95,52 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     return max(0.0, mid - half), min(1.0, mid + half)
 
 
+def seed_range(text: str) -> range:
+    """``A:B``, world seeds A..B-1 (0 <= A < B)."""
+    a, colon, b = text.partition(":")
+    try:
+        lo, hi = int(a), int(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B (world seeds A..B-1), got {text!r}") from None
+    if not (colon and 0 <= lo < hi):
+        raise argparse.ArgumentTypeError(f"{text}: an empty range (A:B needs 0 <= A < B; B is excluded)")
+    return range(lo, hi)
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sets", default="worlds,gen")
-    ap.add_argument("--seeds", type=int, default=5, help="episode seeds per world file")
-    ap.add_argument("--gen", default="100:200", help="generated world seeds A:B (default: held out 100:200)")
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", type=names_in(("worlds", "gen", "maps"), "set"), default="worlds,gen")
+    ap.add_argument("--seeds", type=positive_int, default=5, help="episode seeds per world file")
+    ap.add_argument("--gen", type=seed_range, default="100:200",
+                    help="generated world seeds A:B (default: held out 100:200)")
     ap.add_argument("--maps", default="", help="glob of world files for the maps set")
-    ap.add_argument("--controllers", default="ebapf,ebapf_plus")
+    ap.add_argument("--controllers", type=functools.partial(controllers, extra=ABLATIONS), default="ebapf,ebapf_plus")
     ap.add_argument("--ablation", action="store_true", help="ebapf_plus and each of its mechanisms switched off")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--json", default="", help="write every episode to this file")
+    ap.add_argument("--workers", type=positive_int, default=2)
+    ap.add_argument("--json", type=writable_file, help="write every episode to this file (checked first)")
     args = ap.parse_args(argv)
     from ebapf_sim.worldgen import KINDS
 
-    ctrls = ["ebapf_plus", *ABLATIONS] if args.ablation else [c.strip() for c in args.controllers.split(",") if c]
-    sets = [s.strip() for s in args.sets.split(",") if s.strip()]
+    ctrls = ["ebapf_plus", *ABLATIONS] if args.ablation else args.controllers
+    sets = args.sets
     jobs: list[tuple[str, str, int, str]] = []
     if "worlds" in sets:
         for f in sorted((ROOT / "worlds").glob("*.toml")):
             jobs += [(f.stem, str(f), s, c) for c in ctrls for s in range(args.seeds)]
     if "gen" in sets:
-        a, b = (int(v) for v in args.gen.split(":"))
-        jobs += [(f"gen:{k}", k, s, c) for k in KINDS for c in ctrls for s in range(a, b)]
+        jobs += [(f"gen:{k}", k, s, c) for k in KINDS for c in ctrls for s in args.gen]
     if "maps" in sets:
-        files = sorted(glob.glob(args.maps))
+        files = sorted(glob.glob(args.maps)) if args.maps else []
         if not files:
-            print(f"--maps: no file matches {args.maps!r}", file=sys.stderr)
-            return 2
+            ap.error(f"--maps: no file matches {args.maps!r}" if args.maps else "--sets maps: needs --maps GLOB")
+        from ebapf_sim.world import load_world
+
+        with one_line(ap):  # a bad world file fails here, not in a worker
+            for f in files:
+                load_world(f)
         jobs += [(re.split(r"[-_]", Path(f).stem)[0], f, s, c) for f in files for c in ctrls for s in range(args.seeds)]
+    if not jobs:
+        ap.error(f"--sets {','.join(sets)}: no episodes to run")
     t0 = time.perf_counter()
     with get_context("fork").Pool(args.workers) as pool:
         rows = pool.map(_job, jobs, chunksize=1)

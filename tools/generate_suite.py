@@ -8,19 +8,21 @@ Files are named ``gen_<kind>_<seed>.toml``; the same arguments always give the s
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
+from _args import ArgumentParser, new_or_dir, nonneg_int, positive_int
 
 from ebapf_sim.worldgen import KINDS, generate_world
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out_dir", type=Path)
-    ap.add_argument("--per-kind", type=int, default=25)
-    ap.add_argument("--seed0", type=int, default=0)
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out_dir", type=new_or_dir, help="directory (created if needed)")
+    ap.add_argument("--per-kind", type=positive_int, default=25)
+    ap.add_argument("--seed0", type=nonneg_int, default=0)
     args = ap.parse_args()
-    args.out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        ap.error(f"out_dir {args.out_dir}: {exc.strerror or exc}")
     for kind in KINDS:
         for seed in range(args.seed0, args.seed0 + args.per_kind):
             path = args.out_dir / f"gen_{kind.replace('-', '_')}_{seed}.toml"

@@ -10,12 +10,13 @@ before timing). The area check is ``obstacle area == blocked area + filled area`
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
+
+from _args import ArgumentParser, existing_path, one_line, positive_int
 
 from ebapf_sim.world import MAP_SUFFIXES, import_map
 
@@ -43,15 +44,19 @@ def measure(path: Path, repeat: int) -> dict:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("paths", nargs="+", type=Path, help="map files, or directories of them")
-    parser.add_argument("--repeat", type=int, default=3, help="timed imports per map (median reported)")
+    parser = ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("paths", nargs="+", type=existing_path, help="map files, or directories of them")
+    parser.add_argument("--repeat", type=positive_int, default=3, help="timed imports per map (median reported)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per map instead of a table")
     args = parser.parse_args()
     files = []
     for p in args.paths:
-        files += sorted(f for f in p.iterdir() if f.suffix in MAP_SUFFIXES) if p.is_dir() else [p]
-    rows = [measure(f, args.repeat) for f in files]
+        found = sorted(f for f in p.iterdir() if f.suffix in MAP_SUFFIXES) if p.is_dir() else [p]
+        if not found:
+            parser.error(f"argument paths: {p}: no {' / '.join(MAP_SUFFIXES)} file in the directory")
+        files += found
+    with one_line(parser):
+        rows = [measure(f, args.repeat) for f in files]
     if args.json:
         for row in rows:
             print(json.dumps(row))

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import sys
+
+from _args import ArgumentParser
 
 from ebapf_sim.controllers import PARAM_ALIASES, controller_class, controller_names
 from ebapf_sim.episode import SimParams
@@ -84,7 +85,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--limits"]:
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--limits", action="store_true", help='print the README\'s "Limits" table instead')
+    if ap.parse_args().limits:
         print(limits_markdown())
     else:
         main()

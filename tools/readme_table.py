@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import re
 import statistics
-import sys
-from pathlib import Path
+
+from _args import ArgumentParser, one_line, result_file
 
 from ebapf_sim.bench import read_rows, summarize
 from ebapf_sim.bench.stats import episode_rows, wilson_interval
@@ -32,8 +32,8 @@ def cell(s) -> str:
     return text
 
 
-def main(paths: list[str], *, by_kind: bool = False) -> None:
-    rows = [r for p in paths for r in read_rows(Path(p))]
+def table(paths: list, *, by_kind: bool = False) -> None:
+    rows = [r for p in paths for r in read_rows(p)]
     if by_kind:  # gen-maze-7 -> gen-maze: one line per generated kind
         rows = [{**r, "world": re.sub(r"-\d+$", "", r["world"])} for r in rows]
     groups = summarize(rows)
@@ -46,11 +46,11 @@ def main(paths: list[str], *, by_kind: bool = False) -> None:
         print(f"| {w} | " + " | ".join(cell(by[(w, c)]) if (w, c) in by else "—" for c in ctrls) + " |")
 
 
-def scenes(paths: list[str]) -> None:
+def scenes(paths: list) -> None:
     """One line per world x controller: episodes that succeeded (every robot at its goal), the mean
     contacts per episode by kind (static / mover / robot, summed over a fleet's robots) and the median
     simulated time to the goal (until the last robot arrived) of the successful episodes."""
-    rows = [r for p in paths for r in read_rows(Path(p)) if not r.get("error")]
+    rows = [r for p in paths for r in read_rows(p) if not r.get("error")]
     episodes = episode_rows(rows)
     groups: dict[tuple[str, str], list] = {}
     for r in episodes:
@@ -68,12 +68,22 @@ def scenes(paths: list[str]) -> None:
         print(f"| {w} | `{c}` | {k}/{n} ({100 * lo:.0f}–{100 * hi:.0f} %) | {kinds} | {t} |")
 
 
+def main() -> None:
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("csv", nargs="+", type=result_file, help="result files of `ebapf bench` (CSV, or the JSONL beside)")
+    how = ap.add_mutually_exclusive_group()
+    how.add_argument("--by-kind", action="store_true", help="generated worlds: a line per kind (gen-maze-7: gen-maze)")
+    how.add_argument("--scenes", action="store_true", help="worlds that move: contacts by kind, time to goal")
+    args = ap.parse_args()
+    with one_line(ap):
+        for p in args.csv:
+            if not read_rows(p):
+                ap.error(f"argument csv: {p}: holds no result rows")
+        if args.scenes:
+            scenes(args.csv)
+        else:
+            table(args.csv, by_kind=args.by_kind)
+
+
 if __name__ == "__main__":
-    flags = {"--by-kind", "--scenes"}
-    args = [a for a in sys.argv[1:] if a not in flags]
-    if not args:
-        sys.exit(__doc__)
-    if "--scenes" in sys.argv:
-        scenes(args)
-    else:
-        main(args, by_kind="--by-kind" in sys.argv)
+    main()

@@ -1,32 +1,34 @@
 """Controllers on grid maps: import each map with seeded start/goal pairs, run a sweep, print the table.
 
-    python tools/realmaps.py ../shared/maps --pairs 10 --out results/realmaps_dev.csv
+    python tools/realmaps.py ../shared/maps --pairs 10 --out results/realmaps_dev.csv [--force] [--markdown]
     python tools/realmaps.py heldout/ --pairs 2 --out results/realmaps_heldout.csv --by kind
     python tools/realmaps.py --table results/realmaps_dev.csv            # the table of a finished sweep
 
 Every map (a ``.map`` / ``.yaml`` file, or a directory of them) becomes ``--pairs`` worlds with
 ``import_map(path, pairs=N, seed=S)`` (robot, sensor and cell as the importer's defaults); every
 (world, controller, episode seed) runs once through the bench sweep (rows streamed to ``--out`` and its
-JSON Lines copy; ``--resume`` finishes an interrupted sweep). The table gives, per map (or per map kind
-with ``--by kind``, the part of the name before the first digit) and controller: goal reached / episodes
-(95 % Wilson interval), median path / optimal over the successes, episodes with a contact, median steps
-and the median cost of a step (µs: wall time / steps). ``--markdown`` prints it for the README.
+JSON Lines copy; ``--resume`` finishes an interrupted sweep, ``--force`` overwrites a finished one, e.g. a
+committed ``results/`` file). The table gives, per map (or per map kind with ``--by kind``, the part of
+the name before the first digit) and controller: goal reached / episodes (95 % Wilson interval), median
+path / optimal over the successes, episodes with a contact, median steps and the median cost of a step
+(µs: wall time / steps). ``--markdown`` prints it for the README.
 """
 
 from __future__ import annotations
 
-import argparse
 import re
 import statistics
 import sys
 from collections import defaultdict
 from pathlib import Path
 
-from ebapf_sim.bench import plan_tasks
+from _args import ArgumentParser, controllers, existing_path, one_line, positive_int, result_file
+
+from ebapf_sim.bench import check_sweep, plan_tasks
 from ebapf_sim.bench.results import read_rows, run_sweep
 from ebapf_sim.bench.stats import path_ratio, wilson_interval
 from ebapf_sim.controllers import controller_names
-from ebapf_sim.world import MAP_SUFFIXES, WorldError, import_map
+from ebapf_sim.world import MAP_SUFFIXES, import_map
 
 
 def map_files(paths: list[Path]) -> list[Path]:
@@ -80,37 +82,51 @@ def table(rows: list[dict], by: str, markdown: bool) -> str:
         out += ["| " + " | ".join(f"**{x}**" if line[0] == "all" and i == 0 else x for i, x in enumerate(line))
                 + " |" for line in lines]
         return "\n".join(out)
-    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
+    widths = [max([len(h), *(len(line[i]) for line in lines)]) for i, h in enumerate(head)]
     fmt = "  ".join(f"{{:{'<' if i < 2 else '>'}{w}}}" for i, w in enumerate(widths))
     return "\n".join([fmt.format(*head)] + [fmt.format(*line) for line in lines])
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("maps", nargs="*", type=Path, help="map files or directories of them")
-    ap.add_argument("--pairs", type=int, default=10, help="seeded start/goal pairs per map")
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("maps", nargs="*", type=existing_path, help="map files or directories of them")
+    ap.add_argument("--pairs", type=positive_int, default=10, help="seeded start/goal pairs per map")
     ap.add_argument("--seed", type=int, default=0, help="seed of the pairs")
-    ap.add_argument("--seeds", type=int, default=1, help="episode seeds per pair (0..N-1)")
-    ap.add_argument("-c", "--controllers", default="apf,ebapf,ebapf_plus")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seeds", type=positive_int, default=1, help="episode seeds per pair (0..N-1)")
+    ap.add_argument("-c", "--controllers", type=controllers, default="apf,ebapf,ebapf_plus")
+    ap.add_argument("--workers", type=positive_int, default=2)
     ap.add_argument("--out", type=Path, default=Path("results/realmaps.csv"))
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--force", action="store_true", help="overwrite --out")
     ap.add_argument("--by", choices=("map", "kind"), default="map")
     ap.add_argument("--markdown", action="store_true")
-    ap.add_argument("--table", type=Path, help="only print the table of this finished sweep's CSV")
+    ap.add_argument("--table", type=result_file, help="only print the table of this finished sweep's CSV")
     args = ap.parse_args()
     if args.table is not None:
-        print(table(read_rows(args.table), args.by, args.markdown))
+        if args.maps:
+            ap.error("--table: prints a finished sweep; give no maps with it")
+        with one_line(ap):
+            rows = read_rows(args.table)
+        if not [r for r in rows if not r.get("error")]:
+            ap.error(f"--table {args.table}: holds no finished episode")
+        print(table(rows, args.by, args.markdown))
         return 0
+    if not args.maps:
+        ap.print_usage(sys.stderr)
+        ap.error("give map files or directories of them (or --table CSV)")
+    with one_line(ap):
+        return sweep(ap, args)
+
+
+def sweep(ap: ArgumentParser, args) -> int:
+    if args.out.parent.is_dir():  # before the maps' import and the plan: a finished sweep is not touched
+        check_sweep(args.out, resume=args.resume, force=args.force)
     worlds = []
-    try:
-        for path in map_files(args.maps):
-            worlds += import_map(path, pairs=args.pairs, seed=args.seed).worlds
-    except WorldError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    tasks = plan_tasks(worlds, args.controllers.split(","), range(args.seeds))
+    for path in map_files(args.maps):
+        worlds += import_map(path, pairs=args.pairs, seed=args.seed).worlds
+    if not worlds:
+        ap.error(f"maps: no {' / '.join(MAP_SUFFIXES)} file in {', '.join(map(str, args.maps))}")
+    tasks = plan_tasks(worlds, args.controllers, range(args.seeds))
     done = [0, len(tasks)]
 
     def start(kept: int, to_run: int) -> None:

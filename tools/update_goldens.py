@@ -10,32 +10,33 @@ exits 1 if any.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
 import tempfile
 
+from _args import ArgumentParser
+
 from ebapf_sim.testing import CASES, GOLDEN_DIR, ROOT, diff_golden, load_golden, record_case
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="*", help="case ids (default: all), e.g. paper_wall_gap_ebapf_seed0")
     ap.add_argument("--check", action="store_true", help="do not write; exit 1 if a golden would change")
     args = ap.parse_args()
     known = {c.id: c for c in CASES}
     unknown = [c for c in args.cases if c not in known]
     if unknown:
-        print(f"unknown case(s): {', '.join(unknown)}; known: {', '.join(known)}", file=sys.stderr)
-        return 2
+        ap.error(f"unknown case(s): {', '.join(unknown)}; known: {', '.join(known)}")
     cases = [known[c] for c in args.cases] or CASES
     missing = [c for c in cases if not c.world_path.exists()]
     if missing:
         for c in missing:
             print(f"{c.world_path}: world of case {c.id} does not exist", file=sys.stderr)
         return 2
-    GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
+    if not args.check:
+        GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
     changed = 0
     with tempfile.TemporaryDirectory() as tmp:
         for case in cases:
