@@ -416,7 +416,7 @@ def test_bad_arguments_are_one_line_errors(kwargs, error, message):
 def test_bad_actions_and_options():
     env = NavEnv("paper_collinear")
     env.reset(seed=0)
-    for bad in ([np.nan, 0.0], [1.0, 2.0, 3.0], [[1.0, 2.0]], ["a", "b"], None):
+    for bad in ([np.nan, 0.0], [1.0, 2.0, 3.0], [[1.0, 2.0]], ["a", "b"], None, np.array([1 + 2j, 0])):
         with pytest.raises(ValueError, match="action: expected 2 finite numbers"):
             env.step(bad)
     with pytest.raises(ValueError, match="options"):
@@ -427,5 +427,11 @@ def test_bad_actions_and_options():
         ControllerPolicy("ebapf", params={"dt_s": 0.1})
     with pytest.raises(ParamError, match="dt: a simulation parameter"):  # its alias too
         ControllerPolicy("ebapf", params={"dt": 0.1})
+    with pytest.raises(ParamError, match="sigma_deg: must be in"):  # checked when made, not at its reset
+        ControllerPolicy("ebapf", params={"sigma_deg": 1000})
+    with pytest.raises(ParamError, match="controller: expected a registered controller's name"):
+        ControllerPolicy(None)
+    with pytest.raises(ParamError, match="reward: expected a RewardWeights or a mapping"):
+        NavEnv("paper_collinear", reward=[1, 2, 3])
     env.close()
     env.close()

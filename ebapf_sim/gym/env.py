@@ -196,7 +196,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         try:
-            a = np.asarray(action, dtype=float)
+            a = np.full(1, np.nan) if np.iscomplexobj(action) else np.asarray(action, dtype=float)
         except (TypeError, ValueError):
             a = np.full(1, np.nan)
         if a.shape != (2,) or not (math.isfinite(a[0]) and math.isfinite(a[1])):
@@ -290,6 +290,8 @@ def _reward_weights(reward: RewardWeights | Mapping[str, float] | None) -> Rewar
         return RewardWeights()
     if isinstance(reward, RewardWeights):
         return reward
+    if not isinstance(reward, Mapping):
+        raise ParamError(f"reward: expected a RewardWeights or a mapping of its fields, got {reward!r}")
     names = [f.name for f in dataclasses.fields(RewardWeights)]
     for key in reward:
         if key not in names:

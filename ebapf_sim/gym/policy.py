@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ebapf_sim.controllers import ParamError, controller_class
+from ebapf_sim.controllers import ParamError, controller_class, make_params
 from ebapf_sim.controllers.registry import canonical_name
 from ebapf_sim.gym.env import NavEnv
 from ebapf_sim.params import SIM_KEYS, split_params
@@ -40,12 +40,15 @@ class ControllerPolicy:
     """
 
     def __init__(self, controller: str, params: Mapping[str, Any] | None = None):
+        if not isinstance(controller, str):
+            raise ParamError(f"controller: expected a registered controller's name, got {controller!r}")
         self.name = controller
         self._cls = controller_class(controller)
         self.params = dict(params or {})
         for key in self.params:
             if canonical_name(key) in SIM_KEYS:
                 raise ParamError(f"{key}: a simulation parameter: give it to the env (params=...)")
+        make_params(controller, self.params)  # every value checked now (the world's table is added at reset)
         self.controller: Controller | None = None
         self.gave_up = False
         self.trace: ControlTrace | None = None
