@@ -7,7 +7,8 @@ Usage::
 
 The modes take turns within each repeat (so a change in machine load hits them alike); the report
 gives every wall time, the median and best speed-up over the serial run, the 1-minute load average
-before each repeat, and whether every mode produced the serial rows (minus ``wall_time_s``); ``--json``
+before each repeat, and whether every mode produced the serial rows (minus ``wall_time_s``), after one untimed
+episode (the first-call costs: compiled kernels loaded, which forked workers then inherit); ``--json``
 prints it as one JSON object (the progress lines go to stderr).
 Not a test: timings belong here, never in the test suite.
 """
@@ -60,6 +61,7 @@ def report(args) -> None:
         bench.check_backend("ray")
     print(f"{len(tasks)} episodes: {len(worlds)} worlds x {','.join(args.controllers)} x {args.seeds} seeds; "
           f"{os.cpu_count()} CPUs", file=log)
+    timed(tasks[:1], workers=1)  # untimed: this process loads the compiled kernels once (forked workers inherit them)
     times: dict[str, list[float]] = {m: [] for m in modes}
     loads: list[float] = []
     reference = None
