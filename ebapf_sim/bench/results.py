@@ -13,9 +13,8 @@ import io
 import json
 import math
 import os
+import secrets
 import stat
-import tempfile
-import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -388,34 +387,21 @@ def _rewrite(csv_path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
                                tail="; the result files are unchanged") from None
 
 
-_UMASK_LOCK = threading.Lock()
-
-
-def _umask() -> int:
-    """The process's umask: from ``/proc/self/status`` (Linux), else set and restored under a lock."""
-    with contextlib.suppress(OSError, ValueError, IndexError), open("/proc/self/status", errors="replace") as f:
-        for line in f:
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    with _UMASK_LOCK:
-        mask = os.umask(0o077)
-        os.umask(mask)
-    return mask
-
-
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path``, fsync it, then rename it over ``path``.
 
-    The file keeps the mode of the one it replaces; a new file gets ``0o666`` less the umask (as
-    ``open`` gives it).
+    The file keeps the mode of the one it replaces; a new file gets ``0o666`` less the umask (the
+    temporary file is created as ``open`` creates a file).
     """
     try:
-        mode = stat.S_IMODE(os.stat(path).st_mode)
+        keep = stat.S_IMODE(os.stat(path).st_mode)
     except FileNotFoundError:
-        mode = 0o666 & ~_umask()
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+        keep = None
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)  # less the umask
     try:
-        os.chmod(tmp, mode)  # mkstemp makes it 0o600
+        if keep is not None:
+            os.chmod(tmp, keep)
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
             f.write(text)
             f.flush()
