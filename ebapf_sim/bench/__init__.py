@@ -44,6 +44,7 @@ from ebapf_sim.bench.plan import (
     params_json,
     plan_tasks,
     suite_files,
+    with_optimal,
 )
 from ebapf_sim.bench.plot import check_plot_path, plot_available, plot_summary
 from ebapf_sim.bench.results import (
@@ -72,5 +73,5 @@ __all__ = [
     "comparable", "controller_keys", "error_row", "finished_rows", "jsonable_row", "jsonl_path", "open_sweep",
     "param_sets", "params_json", "plan_tasks", "plot_available", "plot_summary", "ray_available", "read_rows",
     "resume", "rewrite_results", "row_key", "run_serial", "run_sweep", "run_task", "suite_files", "summarize",
-    "summarize_group", "wilson_interval", "write_atomic",
+    "summarize_group", "wilson_interval", "with_optimal", "write_atomic",
 ]

@@ -175,7 +175,7 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
         controllers: registered controller names.
         seeds: episode seeds.
         sets: parameter sets (:func:`param_sets`).
-        optimal: compute each world's optimal path length (once per world) for the rows.
+        optimal: compute each world's optimal path length (once per world) for the rows (:func:`with_optimal`).
 
     Returns:
         The tasks, world by world, then controller, parameter set and seed; duplicates (a grid
@@ -194,15 +194,28 @@ def plan_tasks(worlds: Sequence[WorldSpec], controllers: Sequence[str], seeds: S
             raise BenchError(f"two different worlds are named {w.name!r} ({by_name[w.name].source}, {w.source})")
     tasks: dict[tuple[str, str, int, str], Task] = {}
     for w in by_name.values():
-        per_robot = tuple(optimal_length(w.solo(k)) if optimal else None for k in range(len(w.agents)))
-        opt = per_robot[0]
         for c in controllers:
             for s in sets:
                 overrides = canonical_overrides(c, s, w)
                 for seed in seeds:
-                    t = Task(w, c, int(seed), overrides, opt, per_robot if w.multi_robot else ())
+                    t = Task(w, c, int(seed), overrides)
                     tasks.setdefault(t.key, t)
-    return list(tasks.values())
+    return with_optimal(list(tasks.values())) if optimal else list(tasks.values())
+
+
+def with_optimal(tasks: Sequence[Task]) -> list[Task]:
+    """``tasks`` with their world's optimal path lengths (each world's computed once; every robot's in a
+    ``[[robots]]`` world): the slow part of a plan, so a caller may check the plan first and say it is coming."""
+    per_world: dict[str, tuple[float | None, ...]] = {}
+    out = []
+    for t in tasks:
+        w = t.world
+        if w.name not in per_world:
+            per_world[w.name] = tuple(optimal_length(w.solo(k)) for k in range(len(w.agents)))
+        per_robot = per_world[w.name]
+        out.append(dataclasses.replace(t, optimal_length_m=per_robot[0],
+                                       robot_optimal_m=per_robot if w.multi_robot else ()))
+    return out
 
 
 def _anonymous(world: WorldSpec) -> WorldSpec:

@@ -75,12 +75,12 @@ def bench_cmd(
     """Run every (world, controller, seed, parameter set) once; stream rows to a CSV; summarise."""
     try:
         opened, names, seed_range, sets = _bench_inputs(worlds, suite, controllers, seeds, seed0, set_, grid)
-        bench.plan_tasks(opened, names, seed_range, sets, optimal=False)  # every value checked, nothing computed
+        tasks = bench.plan_tasks(opened, names, seed_range, sets, optimal=False)  # every value checked
         bench.check_sweep(out_path, backend=backend, address=address, resume=resume, force=force)
         plot_path = bench.check_plot_path(plot, out=out_path) if plot is not None else None
         for w in opened:  # said once everything is checked: bad input is one line
             note_optimal(w)
-        tasks = bench.plan_tasks(opened, names, seed_range, sets)
+        tasks = bench.with_optimal(tasks)
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
     nworkers = workers or os.cpu_count() or 1

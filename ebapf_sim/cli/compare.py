@@ -71,10 +71,10 @@ def compare(
                                             radius_m=radius_m, rays=rays, range_m=range_m))
         names = parse_controllers(controllers)
         sets = [parse_sets(set_)]
-        bench.plan_tasks([w], names, range(seed0, seed0 + seeds), sets, optimal=False)  # every value checked
+        tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), sets, optimal=False)  # every value checked
         rec_path = _record_path(record, w, seed0) if record is not None else None
         note_optimal(w)  # said once everything is checked: bad input is one line
-        tasks = bench.plan_tasks([w], names, range(seed0, seed0 + seeds), sets)
+        tasks = bench.with_optimal(tasks)
         shared = _open_shared_recording(rec_path, w, seed0) if rec_path is not None else None
     except (BadInput, ParamError, bench.BenchError) as exc:
         raise fail(str(exc)) from None
