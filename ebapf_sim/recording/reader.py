@@ -99,7 +99,7 @@ def _roots(reader: RrdReader) -> set[str]:
     """The entity roots of the episodes in a file: those with a robot drawn below them."""
     roots = set()
     for path in {ch.entity_path for ch in reader.stream()}:
-        if path == "/robot" or path.endswith("/robot"):
+        if path.endswith("/robot"):
             roots.add(path[:-len("robot")].strip("/"))
         elif re.fullmatch(r".*/robots/\d+", path):
             roots.add(path.strip("/"))

@@ -20,6 +20,7 @@ from ebapf_sim.validate import did_you_mean
 from ebapf_sim.world.spec import (
     CIRCLE_SEGMENTS,
     EPS_M,
+    MAP_SUFFIXES,
     AgentSpec,
     GoalSpec,
     MoverSpec,
@@ -49,8 +50,6 @@ def load_world(path: str | os.PathLike) -> WorldSpec:
     Raises:
         WorldError: the file is missing, unreadable, not UTF-8, not TOML, empty, or not a valid world.
     """
-    from ebapf_sim.world.mapfiles import MAP_SUFFIXES  # (mapfiles reads files with this module's read_text)
-
     source = os.fspath(path)
     if Path(source).suffix.lower() in MAP_SUFFIXES and Path(source).is_file():
         raise WorldError(source, "file", "a grid map, not a world file: open it with ebapf_sim.world.open_world "

@@ -37,12 +37,9 @@ import numpy as np
 from ebapf_sim.limits import LIMITS, describe
 from ebapf_sim.validate import did_you_mean
 from ebapf_sim.world.loader import read_text
-from ebapf_sim.world.spec import WorldError
+from ebapf_sim.world.spec import MAP_SUFFIXES, WorldError
 
 __all__ = ["GridMap", "read_grid_map", "read_movingai", "read_ros_map", "read_scen"]
-
-MAP_SUFFIXES = {".map": "MovingAI", ".yaml": "ROS", ".yml": "ROS"}
-"""File suffixes read as grid maps, and their kind."""
 
 _FREE_CHARS = frozenset(".GS")
 _BLOCKED_CHARS = frozenset("@OTW")

@@ -22,6 +22,9 @@ import shapely
 CIRCLE_SEGMENTS = 32
 """Number of vertices of the regular polygon a ``circle`` obstacle becomes."""
 
+MAP_SUFFIXES = {".map": "MovingAI", ".yaml": "ROS", ".yml": "ROS"}
+"""File suffixes read as grid maps, and their kind."""
+
 EPS_M = 1e-9
 """Slack (m) for "on the border" / "just touching" comparisons."""
 
