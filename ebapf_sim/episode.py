@@ -137,20 +137,24 @@ class PhaseTimer:
         self.seconds[phase] += seconds
 
 
+def _integer_arg(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    """``value`` as an int when it is an integer (numpy's too, not a bool) in ``[lo, hi]``; else :class:`ParamError`."""
+    integer = isinstance(value, int | np.integer) and not isinstance(value, bool)
+    if not integer or value < lo or (hi is not None and value > hi):
+        rule = f">= {lo}" if hi is None else f"in [{lo}, {hi:,}]"
+        raise ParamError(f"{name}: must be an integer {rule} (got {value!r})")
+    return int(value)
+
+
 def check_max_steps(max_steps: Any) -> int:
     """A step budget given as an argument (``max_steps=``): an integer in the range of the ``max_steps``
     parameter, 0 (automatic) excluded (:class:`ParamError` otherwise)."""
-    top = int(LIMITS["max_steps"].hi)
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or not 1 <= max_steps <= top:
-        raise ParamError(f"max_steps: must be an integer in [1, {top:,}] (got {max_steps!r})")
-    return int(max_steps)
+    return _integer_arg("max_steps", max_steps, 1, int(LIMITS["max_steps"].hi))
 
 
 def _check_seed(seed: Any) -> int:
     """An episode seed: an integer >= 0 (:class:`ParamError` otherwise)."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ParamError(f"seed: must be an integer >= 0 (got {seed!r})")
-    return int(seed)
+    return _integer_arg("seed", seed, 0)
 
 
 class _Agent:
