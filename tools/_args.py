@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import re
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -169,17 +168,14 @@ def writable_file(text: str) -> Path:
 
 def result_file(text: str) -> Path:
     """A ``type=`` for the CSV of a finished ``ebapf bench`` sweep (or its JSON Lines file beside it)."""
-    from ebapf_sim.bench import BenchError, jsonl_path
-    from ebapf_sim.bench.results import check_csv_header
+    from ebapf_sim.bench import jsonl_path
+    from ebapf_sim.bench.results import csv_header_problem
 
     p = Path(text)
     if jsonl_path(p).is_file():
         return p
     p = existing_file(text)
-    try:
-        check_csv_header(p)
-    except BenchError as exc:
-        why = re.search(r"\((.*)\); not overwritten", str(exc))
-        raise argparse.ArgumentTypeError(f"{p}: not the result file of a sweep"
-                                         + (f" ({why.group(1)})" if why else "")) from None
+    problem = csv_header_problem(p)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{p}: not the result file of a sweep ({problem})")
     return p

@@ -270,15 +270,21 @@ def _header_problem(first: str) -> str | None:
     return "its header mixes the columns of different versions"
 
 
+def csv_header_problem(csv_path: Path) -> str | None:
+    """What makes ``csv_path`` not a result file of ``ebapf bench``, in a few words (``None``: nothing, or it does
+    not exist or is empty)."""
+    if not csv_path.exists() or csv_path.stat().st_size == 0:
+        return None
+    return _header_problem(_csv_header(csv_path))
+
+
 def check_csv_header(csv_path: Path) -> None:
     """Raise :class:`BenchError` if ``csv_path`` exists, is not empty and is not a result file of ``ebapf bench``.
 
     Its header must be exactly the one this version writes (:data:`ROW_FIELDS`) or one an older
     version wrote (:data:`_OLD_HEADERS`); any other (a column missing, added or moved) is refused.
     """
-    if not csv_path.exists() or csv_path.stat().st_size == 0:
-        return
-    problem = _header_problem(_csv_header(csv_path))
+    problem = csv_header_problem(csv_path)
     if problem is not None:
         raise BenchError(f"--out {csv_path}: not the result file of a sweep ({problem}); not overwritten: give "
                          "another --out, or --force to overwrite it")
